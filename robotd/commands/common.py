@@ -1,0 +1,67 @@
+"""Arguments and output helpers shared by the subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from robotd.config import Config, load_config
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and repeatable ``--set section.key=value``."""
+    parser.add_argument("--config", metavar="FILE", help="TOML config (default: simulated robot)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config key (highest precedence); repeatable",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """Load the config the way every command does: defaults < file < env < --set."""
+    return load_config(getattr(args, "config", None), overrides=getattr(args, "overrides", []))
+
+
+def add_json_argument(parser: argparse.ArgumentParser) -> None:
+    """``--json``: print one JSON object as the last line."""
+    parser.add_argument("--json", action="store_true", help="end with one JSON object")
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "item"):  # numpy scalar
+        return _jsonable(value.item())
+    return value
+
+
+def print_json_line(obj: Mapping[str, Any]) -> None:
+    """One JSON object on one line (NaN/inf become null so any parser reads it)."""
+    print(json.dumps(_jsonable(obj), separators=(",", ":"), sort_keys=True), flush=True)
+
+
+def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """A plain aligned text table for humans."""
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return "-" if v is None else str(v)
+
+    cells = [[fmt(h) for h in headers]] + [[fmt(v) for v in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    for n, row in enumerate(cells):
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+        if n == 0:
+            print("  ".join("-" * w for w in widths))

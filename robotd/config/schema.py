@@ -1,0 +1,191 @@
+"""The configuration schema: one frozen dataclass per TOML section.
+
+The defaults ARE the simulated robot (the embedded default, `robotd sim`); the real
+robot's example lives in systemd/robotd.toml. Each field may carry constraints via
+:func:`opt` (``min``, ``max``, ``choices``) that the loader checks with a message naming
+the key, the bad value and what is allowed. Keys say their unit when it is not SI
+(``alpha_deg``, ``watchdog_timeout_ms``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from typing import Any
+
+from robotd import const
+
+
+def opt(
+    default: Any,
+    *,
+    min: float | None = None,
+    max: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with a default and the constraints the loader enforces."""
+    meta = {"min": min, "max": max, "choices": choices, "doc": doc}
+    if isinstance(default, list | dict):
+        return dc_field(default_factory=lambda: type(default)(default), metadata=meta)
+    return dc_field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class RobotSection:
+    """Who this robot is."""
+
+    name: str = opt("robot1", doc="robot id published in every message")
+
+
+@dataclass(frozen=True)
+class FieldSection:
+    """Which field the robot plays on (robotd.field presets)."""
+
+    preset: str = opt("krsbi", choices=("krsbi", "msl"))
+
+
+@dataclass(frozen=True)
+class DriveSection:
+    """The four omni wheels (seeds/000 eq. 3-5)."""
+
+    alpha_deg: list[float] = opt([45.0, 135.0, 225.0, 315.0], doc="motor axis angles from x_r")
+    center_to_wheel_m: float = opt(0.20, min=0.01, max=2.0, doc="l in eq. 4")
+    wheel_radius_m: float = opt(0.05, min=0.005, max=0.5, doc="r in eq. 5")
+    ticks_per_rev: int = opt(2048, min=1, doc="encoder ticks per wheel revolution")
+    max_wheel_speed_rad_s: float = opt(60.0, min=0.1, doc="commands are clamped to this")
+
+
+@dataclass(frozen=True)
+class ImuSection:
+    """The MPU6050 gyro: direct on I2C, relayed by the MCU, or simulated."""
+
+    backend: str = opt("sim", choices=("sim", "mpu6050", "mcu"))
+    i2c_bus: int = opt(1, min=0, doc="/dev/i2c-N")
+    address: int = opt(0x68, choices=(0x68, 0x69), doc="0x68 with AD0 low, 0x69 high")
+    rate_hz: float = opt(const.IMU_RATE_HZ, min=200.0, max=1000.0)
+    gyro_range_dps: int = opt(500, choices=(250, 500, 1000, 2000))
+    dlpf_cfg: int = opt(3, min=0, max=6, doc="CONFIG register DLPF_CFG (3 = 44 Hz gyro)")
+    z_sign: int = opt(-1, choices=(-1, 1), doc="sign from chip z to the paper's clockwise θ_sz")
+    bias_calibration_s: float = opt(const.IMU_BIAS_CALIBRATION_S, min=0.0, max=30.0)
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    """The upward omni-vision camera."""
+
+    backend: str = opt("sim", choices=("sim", "v4l2", "file"))
+    device: str = opt("/dev/robotd-camera", doc="V4L2 node (a udev name)")
+    path: str = opt("", doc="video file or frame folder for backend=file")
+    width: int = opt(640, min=16)
+    height: int = opt(360, min=16)
+    fps: float = opt(const.CAMERA_FPS, min=1.0, max=240.0)
+    fourcc: str = opt("MJPG", doc="four-character pixel format asked of V4L2")
+    max_frame_age_s: float = opt(const.CAMERA_FRAME_MAX_AGE_S, min=0.01)
+
+
+@dataclass(frozen=True)
+class OmniSection:
+    """The cone-mirror optics: image circle and the radius <-> ground-distance calibration.
+
+    ``calib_radius_px[i]`` is the image radius (px from the mirror centre) at which the
+    floor at ``calib_ground_m[i]`` metres from the robot centre appears; both increasing.
+    """
+
+    mirror_radius_px: float = opt(180.0, min=10.0, doc="outer edge of the mirror image")
+    robot_mask_radius_px: float = opt(30.0, min=0.0, doc="robot body hidden inside this")
+    calib_radius_px: list[float] = opt([30.0, 60.0, 90.0, 120.0, 140.0, 155.0, 166.0, 174.0, 180.0])
+    calib_ground_m: list[float] = opt([0.25, 0.55, 1.0, 1.8, 2.8, 4.0, 5.5, 7.5, 10.0])
+
+
+@dataclass(frozen=True)
+class McuSection:
+    """The serial link to the microcontroller (firmware_iface)."""
+
+    backend: str = opt("sim", choices=("sim", "serial"))
+    port: str = opt("/dev/robotd-mcu", doc="serial device (a udev name)")
+    baud: int = opt(const.SERIAL_BAUD, choices=(57600, 115200, 230400, 460800, 1000000))
+    watchdog_timeout_ms: int = opt(int(const.MCU_WATCHDOG_TIMEOUT_S * 1000), min=20, max=5000)
+
+
+@dataclass(frozen=True)
+class VisionSection:
+    """Localization sources and the CNN runtime (seeds/000 section 3)."""
+
+    method: str = opt("cnn", choices=("cnn", "markers", "both", "none"))
+    model: str = opt("models/robotd-cnn.onnx", doc="ONNX file, relative to the repo/package root")
+    intra_op_threads: int = opt(1, min=1, max=64)
+    line_mark_width_px: int = opt(20, min=1, max=60, doc="w_vm, eq. 9")
+    line_mark_length_px: int = opt(160, min=1, max=180, doc="l_vm, eq. 8")
+
+
+@dataclass(frozen=True)
+class MarkersSection:
+    """Angle-of-arrival positioning from wall markers (seeds/001)."""
+
+    map_file: str = opt("", doc="marker map TOML; empty = the report's 10x10 m room")
+    solver: str = opt("lsq", choices=("lsq", "bfgs", "lbfgsb"))
+
+
+@dataclass(frozen=True)
+class FusionSection:
+    """The EKF (robotd.fusion)."""
+
+    gate_chi2: float = opt(13.8, min=1.0, doc="Mahalanobis gate (chi2, 2 dof, 99.9 %)")
+
+
+@dataclass(frozen=True)
+class ControlSection:
+    """Navigation limits and safety (robotd.control)."""
+
+    rate_hz: float = opt(const.CONTROL_RATE_HZ, min=10.0, max=1000.0)
+    max_speed_m_s: float = opt(2.0, min=0.0, max=10.0)
+    max_accel_m_s2: float = opt(3.0, min=0.0, max=50.0)
+    max_turn_rate_rad_s: float = opt(4.0, min=0.0, max=50.0)
+    velocity_timeout_s: float = opt(const.VELOCITY_COMMAND_TIMEOUT_S, min=0.05, max=10.0)
+
+
+@dataclass(frozen=True)
+class NetSection:
+    """ZeroMQ endpoints (DESIGN.md section 6)."""
+
+    pub_endpoint: str = opt("tcp://*:5556")
+    cmd_endpoint: str = opt("tcp://127.0.0.1:5557")
+    pose_rate_hz: float = opt(const.POSE_RATE_HZ, min=0.1, max=1000.0)
+    health_rate_hz: float = opt(const.HEALTH_RATE_HZ, min=0.1, max=100.0)
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """The simulated robot and world (robotd.sim)."""
+
+    seed: int = opt(0, min=0)
+    realtime: bool = opt(True, doc="false: run as fast as possible")
+    opponents: int = opt(3, min=0, max=10)
+
+
+@dataclass(frozen=True)
+class LogSection:
+    """Logging to stdout (the journal under systemd)."""
+
+    level: str = opt("INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; one attribute per TOML section."""
+
+    robot: RobotSection = dc_field(default_factory=RobotSection)
+    field: FieldSection = dc_field(default_factory=FieldSection)
+    drive: DriveSection = dc_field(default_factory=DriveSection)
+    imu: ImuSection = dc_field(default_factory=ImuSection)
+    camera: CameraSection = dc_field(default_factory=CameraSection)
+    omni: OmniSection = dc_field(default_factory=OmniSection)
+    mcu: McuSection = dc_field(default_factory=McuSection)
+    vision: VisionSection = dc_field(default_factory=VisionSection)
+    markers: MarkersSection = dc_field(default_factory=MarkersSection)
+    fusion: FusionSection = dc_field(default_factory=FusionSection)
+    control: ControlSection = dc_field(default_factory=ControlSection)
+    net: NetSection = dc_field(default_factory=NetSection)
+    sim: SimSection = dc_field(default_factory=SimSection)
+    log: LogSection = dc_field(default_factory=LogSection)

@@ -1,0 +1,93 @@
+"""Config loading: types, limits, unknown keys, and the precedence CLI > env > file > defaults."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robotd.config import Config, dump_toml, load_config
+from robotd.config.loader import config_from_dict
+from robotd.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_defaults_are_the_simulated_robot() -> None:
+    c = load_config(env={})
+    assert c == Config()
+    assert c.imu.backend == "sim" and c.camera.backend == "sim" and c.mcu.backend == "sim"
+
+
+def test_precedence_cli_over_env_over_file(tmp_path: Path) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text("[imu]\nrate_hz = 300\ngyro_range_dps = 1000\n[robot]\nname = 'file'\n")
+    c = load_config(
+        f,
+        env={"ROBOTD_IMU__RATE_HZ": "400", "ROBOTD_ROBOT__NAME": "env"},
+        overrides=["imu.rate_hz=500"],
+    )
+    assert c.imu.rate_hz == 500.0  # CLI wins
+    assert c.robot.name == "env"  # env beats file
+    assert c.imu.gyro_range_dps == 1000  # file beats defaults
+
+
+@pytest.mark.parametrize(
+    ("data", "fragment"),
+    [
+        ({"imu": {"rate_hzz": 300}}, "unknown key [imu] rate_hzz; did you mean 'rate_hz'?"),
+        ({"imuu": {}}, "unknown section [imuu]; did you mean 'imu'?"),
+        ({"imu": {"rate_hz": "fast"}}, "[imu] rate_hz = 'fast': expected a number"),
+        ({"imu": {"rate_hz": 50}}, "[imu] rate_hz = 50.0: must be >= 200.0"),
+        (
+            {"imu": {"backend": "bmi"}},
+            "[imu] backend = 'bmi': must be one of 'sim', 'mpu6050', 'mcu'",
+        ),
+        ({"imu": {"i2c_bus": 1.5}}, "[imu] i2c_bus = 1.5: expected an integer"),
+        ({"sim": {"realtime": 1}}, "[sim] realtime = 1: expected true or false"),
+        ({"drive": {"alpha_deg": [1, "x"]}}, "[drive] alpha_deg[1] = 'x': expected a number"),
+        ({"imu": 3}, "[imu] must be a table"),
+    ],
+)
+def test_errors_name_key_value_and_what_is_allowed(data: dict, fragment: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        config_from_dict(data)
+    assert fragment in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml", env={})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[imu\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad, env={})
+
+
+def test_dump_round_trips(tmp_path: Path) -> None:
+    c = load_config(env={}, overrides=["robot.name=dumped", "drive.alpha_deg=[30, 150, 210, 330]"])
+    f = tmp_path / "d.toml"
+    f.write_text(dump_toml(c))
+    assert load_config(f, env={}) == c
+
+
+def test_shipped_real_robot_example_is_valid() -> None:
+    c = load_config(REPO / "systemd" / "robotd.toml", env={})
+    assert c.imu.backend != "sim" and c.camera.backend == "v4l2"
+
+
+def test_cli_misspelt_key_fails_with_one_line(tmp_path: Path) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text("[camera]\nfsp = 30\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "robotd.cli", "config", "--config", str(f)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 78
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unknown key [camera] fsp" in lines[0]
