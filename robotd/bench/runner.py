@@ -43,7 +43,7 @@ def cpu_model() -> str:
 
 def machine_facts() -> dict[str, Any]:
     """What the numbers were measured on: CPU, cores, Python and library versions."""
-    versions = {}
+    versions: dict[str, str | None] = {}
     for name in LIBRARIES:
         try:
             versions[name] = metadata.version(name)
