@@ -1,0 +1,160 @@
+"""The command REP socket: one JSON request in, one JSON reply out, never a silent drop.
+
+Every request gets a reply. A malformed one (see :func:`robotd.net.schema.parse_command`)
+gets ``{"v": 1, "ok": false, "error": "..."}`` and never reaches the handler, so it
+changes nothing. The handler may also refuse a well-formed command by raising
+CommandError (e.g. ``goto`` before ``start``); any other exception from it is a bug, is
+logged, and is answered as an internal error rather than killing the socket.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from collections.abc import Awaitable, Callable
+from types import TracebackType
+from typing import Any, Final
+
+import zmq
+import zmq.asyncio
+
+from robotd.errors import CommandError, ConfigError
+from robotd.net.schema import (
+    MAX_COMMAND_BYTES,
+    Command,
+    CommandLimits,
+    encode,
+    error_reply,
+    ok_reply,
+    parse_command,
+)
+
+log = logging.getLogger(__name__)
+
+# ZeroMQ itself refuses (and disconnects) a peer that sends more than this in one frame,
+# so a runaway client cannot make the daemon buffer megabytes. Between MAX_COMMAND_BYTES
+# and this, the request is read and answered with an error.
+ZMQ_MAXMSGSIZE_BYTES: Final = 64 * 1024
+LINGER_MS: Final = 0
+
+Handler = Callable[[Command], Awaitable[dict[str, Any]]]
+
+
+class CommandServer:
+    """Serves commands on a bound REP socket until :meth:`close`.
+
+    ``handler(command)`` returns the reply's extra fields (``ok`` is added); it raises
+    CommandError to refuse. ``limits`` bounds the arguments (config-dependent).
+    Raises ConfigError when the endpoint cannot be bound.
+    """
+
+    def __init__(
+        self,
+        endpoint: str,
+        handler: Handler,
+        *,
+        limits: CommandLimits | None = None,
+        context: zmq.asyncio.Context | None = None,
+    ) -> None:
+        self._handler = handler
+        self._limits = limits or CommandLimits()
+        self._ctx = context or zmq.asyncio.Context.instance()
+        self._sock = self._ctx.socket(zmq.REP)
+        self._sock.setsockopt(zmq.LINGER, LINGER_MS)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, ZMQ_MAXMSGSIZE_BYTES)
+        try:
+            self._sock.bind(endpoint)
+        except zmq.ZMQError as err:
+            self._sock.close()
+            raise ConfigError(
+                f"[net] cmd_endpoint = {endpoint!r}: cannot bind ({err}); "
+                "is another robotd running, or is the address malformed?"
+            ) from err
+        self.endpoint: str = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+        self.served = 0
+        self.refused = 0
+        self._closed = False
+
+    async def serve(self) -> None:
+        """Answer requests forever (cancel the task to stop)."""
+        while True:
+            parts = await self._sock.recv_multipart()
+            reply = await self.handle_request(parts)
+            await self._sock.send_multipart([encode(reply)])
+
+    async def handle_request(self, parts: list[bytes]) -> dict[str, Any]:
+        """The reply to one request (its frames as received); never raises but on cancel."""
+        if len(parts) != 1:
+            total = sum(len(p) for p in parts)
+            self.refused += 1
+            if total > MAX_COMMAND_BYTES:
+                return error_reply(f"command is {total} bytes; the limit is {MAX_COMMAND_BYTES}")
+            return error_reply(f"command must be one frame of JSON, got {len(parts)} frames")
+        try:
+            command = parse_command(parts[0], self._limits)
+        except CommandError as err:
+            self.refused += 1
+            return error_reply(str(err))
+        try:
+            fields = await self._handler(command)
+        except CommandError as err:
+            self.refused += 1
+            return error_reply(f"{command.name}: {err}")
+        except asyncio.CancelledError:
+            raise
+        except Exception as err:  # a bug in a handler must not take the socket down
+            log.exception("command %s failed inside the daemon", command.name)
+            self.refused += 1
+            return error_reply(f"{command.name}: internal error: {err!r}")
+        self.served += 1
+        reply = ok_reply(**fields)
+        try:
+            encode(reply)
+        except (TypeError, ValueError) as err:
+            log.error("reply to %s is not JSON-serialisable: %s", command.name, err)
+            return error_reply(f"{command.name}: internal error: reply not serialisable")
+        return reply
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._sock.close(linger=LINGER_MS)
+
+    def __enter__(self) -> CommandServer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+async def request(
+    endpoint: str,
+    command: dict[str, Any] | bytes,
+    *,
+    timeout_s: float = 2.0,
+    context: zmq.asyncio.Context | None = None,
+) -> dict[str, Any]:
+    """Client side: send one command to ``endpoint`` and return the decoded reply.
+
+    Raises TimeoutError when no reply comes within ``timeout_s``. A fresh REQ socket per
+    call keeps a lost reply from wedging the REQ state machine.
+    """
+    ctx = context or zmq.asyncio.Context.instance()
+    sock = ctx.socket(zmq.REQ)
+    sock.setsockopt(zmq.LINGER, LINGER_MS)
+    try:
+        sock.connect(endpoint)
+        data = command if isinstance(command, bytes) else json.dumps(command).encode("utf-8")
+        await sock.send(data)
+        raw = await asyncio.wait_for(sock.recv(), timeout_s)
+    finally:
+        sock.close(linger=LINGER_MS)
+    reply: dict[str, Any] = json.loads(raw)
+    return reply

@@ -1,0 +1,166 @@
+"""The PUB socket and the command REP server over real TCP sockets on free ports."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import AsyncIterator
+from typing import Any
+
+import pytest
+import zmq
+import zmq.asyncio
+
+from robotd.errors import CommandError, ConfigError
+from robotd.net.commands import ZMQ_MAXMSGSIZE_BYTES, CommandServer, request
+from robotd.net.publisher import Publisher
+from robotd.net.schema import Command, CommandLimits
+
+ANY_PORT = "tcp://127.0.0.1:*"
+
+
+@pytest.fixture
+async def ctx() -> AsyncIterator[zmq.asyncio.Context]:
+    context = zmq.asyncio.Context()
+    yield context
+    context.destroy(linger=0)
+
+
+class Recorder:
+    """A handler that records what reached it, so tests can assert 'nothing changed'."""
+
+    def __init__(self) -> None:
+        self.seen: list[Command] = []
+
+    async def __call__(self, command: Command) -> dict[str, Any]:
+        self.seen.append(command)
+        if command.name == "start" and len(self.seen) > 5:
+            raise CommandError("refused for the test")
+        if command.name == "stop":
+            raise RuntimeError("bug")
+        return {"echo": command.name, "args": command.args}
+
+
+async def test_publisher_sends_topic_and_json(ctx: zmq.asyncio.Context) -> None:
+    with Publisher(ANY_PORT, context=ctx) as pub:
+        sub = ctx.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.connect(pub.endpoint)
+        sub.subscribe(b"pose")
+        got: list[list[bytes]] = []
+        for i in range(100):  # PUB/SUB slow joiner: publish until the subscription is live
+            pub.publish(b"pose", {"v": 1, "seq": i})
+            pub.publish(b"health", {"v": 1})
+            try:
+                got.append(await asyncio.wait_for(sub.recv_multipart(), 0.05))
+                break
+            except TimeoutError:
+                continue
+        sub.close()
+        assert got, "subscriber received nothing"
+        topic, payload = got[0]
+        assert topic == b"pose"
+        assert json.loads(payload)["v"] == 1
+        assert pub.sent["pose"] >= 1 and pub.sent["health"] >= 1
+
+
+async def test_publisher_never_blocks_without_subscribers(ctx: zmq.asyncio.Context) -> None:
+    with Publisher(ANY_PORT, context=ctx) as pub:
+        for i in range(2000):
+            pub.publish(b"pose", {"seq": i})
+        assert pub.sent["pose"] == 2000
+    pub.publish(b"pose", {"seq": 0})  # after close: ignored, not an error
+
+
+def test_publisher_bind_conflict_is_a_config_error() -> None:
+    ctx = zmq.asyncio.Context()
+    try:
+        with Publisher(ANY_PORT, context=ctx) as first, pytest.raises(ConfigError, match="bind"):
+            Publisher(first.endpoint, context=ctx)
+    finally:
+        ctx.destroy(linger=0)
+
+
+@pytest.fixture
+async def server(ctx: zmq.asyncio.Context) -> AsyncIterator[tuple[CommandServer, Recorder]]:
+    rec = Recorder()
+    srv = CommandServer(ANY_PORT, rec, limits=CommandLimits(), context=ctx)
+    task = asyncio.create_task(srv.serve())
+    yield srv, rec
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    srv.close()
+
+
+async def test_good_command_reaches_the_handler(server, ctx) -> None:
+    srv, rec = server
+    reply = await request(srv.endpoint, {"cmd": "goto", "x": 1, "y": 2}, context=ctx)
+    assert reply == {"v": 1, "ok": True, "echo": "goto", "args": {"x": 1.0, "y": 2.0}}
+    assert [c.name for c in rec.seen] == ["goto"]
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"{",
+        b'"status"',
+        b'{"cmd": "explode"}',
+        b'{"cmd": "goto", "x": "a", "y": 0}',
+        b'{"cmd": "goto", "x": -50, "y": 0}',
+        b'{"cmd": "set_rate", "hz": 5000}',
+        b'{"cmd": "status", "pad": "' + b"x" * 5000 + b'"}',
+    ],
+)
+async def test_malformed_commands_get_an_error_and_change_nothing(server, ctx, raw) -> None:
+    srv, rec = server
+    reply = await request(srv.endpoint, raw, context=ctx)
+    assert reply["ok"] is False
+    assert reply["v"] == 1
+    assert isinstance(reply["error"], str) and reply["error"]
+    assert rec.seen == []
+    assert srv.refused == 1
+    # and the server still answers the next request
+    assert (await request(srv.endpoint, {"cmd": "status"}, context=ctx))["ok"] is True
+
+
+async def test_multipart_request_is_refused(server, ctx) -> None:
+    srv, rec = server
+    sock = ctx.socket(zmq.REQ)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.connect(srv.endpoint)
+    await sock.send_multipart([b'{"cmd": "status"}', b"second"])
+    reply = json.loads(await asyncio.wait_for(sock.recv(), 2.0))
+    sock.close()
+    assert reply["ok"] is False and "one frame" in reply["error"]
+    assert rec.seen == []
+
+
+async def test_huge_frame_is_dropped_by_zmq_and_the_server_lives_on(server, ctx) -> None:
+    srv, rec = server
+    sock = ctx.socket(zmq.REQ)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.connect(srv.endpoint)
+    await sock.send(b"x" * (ZMQ_MAXMSGSIZE_BYTES + 1))
+    with pytest.raises(TimeoutError):  # ZeroMQ disconnects the peer instead of buffering it
+        await asyncio.wait_for(sock.recv(), 0.3)
+    sock.close()
+    assert rec.seen == []
+    assert (await request(srv.endpoint, {"cmd": "status"}, context=ctx))["ok"] is True
+
+
+async def test_handler_refusal_and_bug_become_error_replies(server, ctx, caplog) -> None:
+    srv, _rec = server
+    for _ in range(5):
+        await request(srv.endpoint, {"cmd": "status"}, context=ctx)
+    refused = await request(srv.endpoint, {"cmd": "start"}, context=ctx)
+    assert refused == {"v": 1, "ok": False, "error": "start: refused for the test"}
+    bug = await request(srv.endpoint, {"cmd": "stop"}, context=ctx)
+    assert bug["ok"] is False and "internal error" in bug["error"] and "bug" in bug["error"]
+    assert "command stop failed" in caplog.text
+    assert (await request(srv.endpoint, {"cmd": "status"}, context=ctx))["ok"] is True
+
+
+async def test_request_times_out_without_a_server(ctx) -> None:
+    with pytest.raises(TimeoutError):
+        await request("tcp://127.0.0.1:1", {"cmd": "status"}, timeout_s=0.1, context=ctx)
