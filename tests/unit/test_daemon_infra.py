@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import io
+import itertools
 import logging
 import os
 import socket
@@ -150,7 +151,7 @@ async def test_supervisor_restarts_with_growing_backoff_and_calls_on_failure() -
             break
         await asyncio.sleep(0.01)
     assert len(starts) == 5
-    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert gaps[0] >= 0.009 and gaps[2] >= 0.039 and gaps[3] >= 0.039  # 0.01, 0.02, 0.04, 0.04
     assert failures == [f"imu: gone {i}" for i in range(1, 5)]
     comp = health.component("imu")
