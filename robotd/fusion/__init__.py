@@ -1,0 +1,6 @@
+"""Sensor fusion: the pose EKF over odometry, gyro and vision (issue 7)."""
+
+from robotd.fusion.ekf import PoseEkf
+from robotd.fusion.types import FusionStats, PoseEstimate
+
+__all__ = ["FusionStats", "PoseEkf", "PoseEstimate"]

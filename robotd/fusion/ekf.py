@@ -1,0 +1,436 @@
+"""PoseEkf: filterpy's ExtendedKalmanFilter over odometry, gyro and vision (issue 7).
+
+State and frames are in :mod:`robotd.fusion.model`. Sources:
+
+- wheel odometry -> body velocities (u, v, ω) through the least-squares inverse of
+  eq. 4-5 (:meth:`PoseEkf.update_wheels`) or as field-frame velocity
+  (:meth:`PoseEkf.update_odometry`, turned into the body frame with eq. 3). The
+  position follows by integrating the body velocity; its process noise grows with the
+  distance driven (slip), which is what lets vision correct drift honestly;
+- gyro rate (reads ω + bias; the bias is a state) and, now and then, an integrated
+  gyro heading;
+- CNN position fixes with their reported covariance, floored, and inflated for the
+  errors that repeat while the robot stays in one cell (see :meth:`update_position`);
+  Mahalanobis-gated so that a wrong cell is refused;
+- marker poses (x, y, yaw) with their covariance, gated, the yaw wrapped;
+- ``set_pose``.
+
+Every input carries its capture time; late inputs are applied at that time by
+history + replay (:mod:`robotd.fusion.history`). Persistent, self-consistent vision
+disagreement re-initialises the position (:mod:`robotd.fusion.kidnap`). The class is
+synchronous and deterministic: it never reads a clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from robotd.config.schema import Config, FusionSection
+from robotd.fusion import model as m
+from robotd.fusion.history import Event, History, Snapshot
+from robotd.fusion.kidnap import KidnapDetector
+from robotd.fusion.types import FloatArray, FusionStats, PoseEstimate
+from robotd.kinematics import OmniDrive
+
+log = logging.getLogger(__name__)
+
+MAX_PREDICT_STEP_S = 0.05  # sub-step longer gaps so the mid-point heading stays accurate
+GYRO_GATE_CHI2 = 30.0  # 1 dof; only garbage samples (I2C glitches) exceed it
+THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
+
+
+class _Kf(ExtendedKalmanFilter):  # filterpy ships no type hints: a subclass of Any
+    """filterpy's EKF with our nonlinear motion model (DESIGN.md section 8)."""
+
+    def __init__(self) -> None:
+        super().__init__(dim_x=m.DIM_X, dim_z=1)
+        self.x = np.zeros(m.DIM_X)
+        self.dt = 0.0
+
+    def predict_x(self, u: Any = 0) -> None:
+        m.propagate(self.x, self.dt, self.F)
+
+
+def _const(h: FloatArray) -> tuple[Any, Any]:
+    return (lambda _x: h), (lambda x: h @ x)
+
+
+_H_FUNCS = {
+    "pos": _const(m.H_POS),
+    "pose": _const(m.H_POSE),
+    "odo": _const(m.H_ODO),
+    "gyro": _const(m.H_GYRO),
+    "heading": _const(m.H_HEADING),
+}
+
+
+_STAT_NAMES = {"odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose"}
+
+
+class PoseEkf:
+    """Pose filter; see the module docstring. All ``t_ns`` are ``time.monotonic_ns()`` ints.
+
+    Args:
+        params: the ``[fusion]`` config section.
+        drive: wheel geometry, for :meth:`update_wheels`.
+        x0, y0, theta0: initial pose (m, m, rad), uncertain by ``init_sigma_*``.
+    """
+
+    def __init__(
+        self,
+        params: FusionSection,
+        drive: OmniDrive,
+        *,
+        x0: float = 3.375,
+        y0: float = 4.5,
+        theta0: float = math.pi / 2,
+    ) -> None:
+        self.params = params
+        self.drive = drive
+        self.stats = FusionStats()
+        self._kf = _Kf()
+        self._kf.x[:] = (x0, y0, m.wrap(theta0), 0.0, 0.0, 0.0, 0.0)
+        sig = params.init_sigma_m
+        self._kf.P = np.diag(
+            [sig**2, sig**2, math.radians(params.init_sigma_deg) ** 2, 1.0, 1.0, 1.0,
+             params.gyro_bias_sigma_rad_s**2]
+        )  # fmt: skip
+        self._q = np.zeros((m.DIM_X, m.DIM_X))
+        self._t_ns: int | None = None
+        # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
+        # last source, and per vision source (time, distance) of its last accepted fix.
+        self._odometer = np.zeros(2)  # |Δx_f|, |Δy_f| driven, per axis
+        self._heading_t_ns = -(1 << 62)
+        self._source = "init"
+        self._vision: dict[str, tuple[int, FloatArray]] = {}
+        self._history = History(int(params.history_s * 1e9), self._snapshot(0))
+        self._kidnap = KidnapDetector(
+            window_s=params.kidnap_window_s,
+            min_rejects=params.kidnap_min_rejects,
+            reject_frac=params.kidnap_reject_frac,
+            spread_m=params.kidnap_spread_m,
+        )
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> PoseEkf:
+        """A filter for ``cfg.fusion`` with the wheel geometry of ``cfg.drive``."""
+        d = cfg.drive
+        drive = OmniDrive(d.alpha_deg, l=d.center_to_wheel_m, r=d.wheel_radius_m)
+        return cls(cfg.fusion, drive)
+
+    # ---------------------------------------------------------------- public inputs
+
+    def predict_to(self, t_ns: int) -> None:
+        """Advance the live state to ``t_ns`` by the motion model alone (no-op if not later)."""
+        if self._t_ns is None:
+            self._t_ns = t_ns
+            self._history.base = self._snapshot(t_ns)
+        self._predict(t_ns)
+
+    def update_odometry(self, t_ns: int, vx_f: float, vy_f: float, omega: float) -> bool:
+        """Wheel odometry as field-frame velocity (m/s, m/s, rad/s) measured at ``t_ns``.
+
+        The velocity is turned back into the body frame (eq. 3) with the filter's own
+        heading at ``t_ns``. Returns True when applied (False if older than the history).
+        """
+        return self._add("odo_f", t_ns, (float(vx_f), float(vy_f), float(omega)))
+
+    def update_wheels(self, t_ns: int, wheel_rad_s: FloatArray) -> bool:
+        """Wheel angular speeds (rad/s, one per wheel) measured at ``t_ns``.
+
+        Uses the least-squares inverse of eq. 4-5; the wheels' disagreement with a rigid
+        motion (a slip cue) widens the measurement noise. Raises ValueError for a wrong
+        number of wheels.
+        """
+        w = np.asarray(wheel_rad_s, dtype=np.float64).reshape(-1)
+        body = self.drive.body_velocity_robot(w)
+        slip = self.drive.residual(w) * float(np.mean(self.drive.r))
+        return self._add("odo_b", t_ns, (float(body[0]), float(body[1]), float(body[2]), slip))
+
+    def update_gyro(self, t_ns: int, rate_rad_s: float, heading_rad: float | None = None) -> bool:
+        """A gyro sample: turn rate dθ/dt (rad/s, CCW positive, bias included) at ``t_ns``.
+
+        ``heading_rad`` (eq. 7's θ_f from the heading estimator) is used at most every
+        ``gyro_heading_period_s``: it is the same gyro integrated, so its errors are
+        strongly correlated from sample to sample. Returns True when applied.
+        """
+        h = None if heading_rad is None else float(heading_rad)
+        return self._add("gyro", t_ns, (float(rate_rad_s), h))
+
+    def update_position(self, t_ns: int, xy: Any, cov2: Any, source: str = "cnn") -> bool:
+        """A vision position fix (m, field frame) with its 2x2 covariance (m²), captured at ``t_ns``.
+
+        Returns True when accepted, False when the Mahalanobis gate refused it (or it is
+        older than the history). Raises ValueError for a malformed ``xy``/``cov2``.
+        """
+        z = np.asarray(xy, dtype=np.float64).reshape(-1)
+        r = np.asarray(cov2, dtype=np.float64)
+        if (
+            z.shape != (2,)
+            or r.shape != (2, 2)
+            or not (np.all(np.isfinite(z)) and np.all(np.isfinite(r)))
+        ):
+            raise ValueError(
+                f"position fix needs finite xy (2,) and cov2 (2, 2); got {xy!r}, {cov2!r}"
+            )
+        return self._add("pos", t_ns, (z, 0.5 * (r + r.T), source))
+
+    def update_pose(
+        self, t_ns: int, x: float, y: float, theta: float, cov3: Any, source: str = "markers"
+    ) -> bool:
+        """A pose fix (m, m, rad) with its 3x3 covariance (x, y, yaw), captured at ``t_ns``.
+
+        Returns True when accepted (gated with ``gate_chi2_pose``). Raises ValueError for a
+        malformed covariance.
+        """
+        r = np.asarray(cov3, dtype=np.float64)
+        z = np.array([x, y, m.wrap(theta)], dtype=np.float64)
+        if r.shape != (3, 3) or not (np.all(np.isfinite(r)) and np.all(np.isfinite(z))):
+            raise ValueError(f"pose fix needs finite x, y, theta and cov3 (3, 3); got {cov3!r}")
+        return self._add("pose", t_ns, (z, 0.5 * (r + r.T), source))
+
+    def set_pose(self, t_ns: int, x: float, y: float, theta: float) -> bool:
+        """Force the pose (m, m, rad) at ``t_ns``, e.g. the robot placed on a known spot."""
+        return self._add("set", t_ns, (float(x), float(y), m.wrap(theta)))
+
+    # ---------------------------------------------------------------- outputs
+
+    @property
+    def t_ns(self) -> int | None:
+        """Time of the live state (None before the first input)."""
+        return self._t_ns
+
+    def estimate(self, t_ns: int | None = None) -> PoseEstimate:
+        """The pose at ``t_ns`` (default: the live state's time), without changing the filter."""
+        live = self._t_ns if self._t_ns is not None else 0
+        if t_ns is None or t_ns == live:
+            x, p, t = self._kf.x, self._kf.P, live
+        else:
+            snap = (
+                self._snapshot(live) if t_ns > live else self._history.snapshot_at_or_before(t_ns)
+            )
+            x, p, t = snap.x.copy(), snap.p.copy(), t_ns
+            f = np.eye(m.DIM_X)
+            dt = max(0.0, (t_ns - snap.t_ns) / 1e9)
+            m.propagate(x, dt, f)
+            p = f @ p @ f.T + self._process_noise(snap.x, dt)
+        vx, vy, om = m.field_velocity(x)
+        return PoseEstimate(
+            t_ns=t, x=float(x[m.X]), y=float(x[m.Y]), theta=float(x[m.TH]), vx=vx, vy=vy,
+            omega=om, cov3=p[:3, :3].copy(), source=self._source, gyro_bias=float(x[m.BIAS]),
+        )  # fmt: skip
+
+    @property
+    def state(self) -> FloatArray:
+        """A copy of the full state vector (see :mod:`robotd.fusion.model`)."""
+        return np.array(self._kf.x, dtype=np.float64)
+
+    @property
+    def covariance(self) -> FloatArray:
+        """A copy of the full 7x7 covariance."""
+        return np.array(self._kf.P, dtype=np.float64)
+
+    # ---------------------------------------------------------------- machinery
+
+    def _snapshot(self, t_ns: int) -> Snapshot:
+        aux = (self._odometer.copy(), self._heading_t_ns, self._source, tuple(self._vision.items()))
+        return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
+
+    def _restore(self, snap: Snapshot) -> None:
+        self._kf.x = snap.x.copy()
+        self._kf.P = snap.p.copy()
+        self._t_ns = snap.t_ns
+        odo, self._heading_t_ns, self._source, vis = snap.aux
+        self._odometer = odo.copy()
+        self._vision = dict(vis)
+
+    def _add(self, kind: str, t_ns: int, data: tuple[Any, ...]) -> bool:
+        t_ns = int(t_ns)
+        hist = self._history
+        if self._t_ns is None:
+            self._t_ns = t_ns
+            hist.base = self._snapshot(t_ns)
+        if hist.too_old(t_ns):
+            self.stats.too_old += 1
+            return False
+        event = Event(t_ns, hist.next_seq(), kind, data)
+        i = hist.insert(event)
+        last = len(hist) - 1
+        if i < last or t_ns < self._t_ns:
+            self._restore(hist.snapshot_before(i))
+        if i < last:
+            self.stats.replays += 1
+            self.stats.replayed_events += last - i
+        for j in range(i, last + 1):
+            self._apply(hist.events[j], first=j == i)
+            hist.record(self._snapshot(hist.events[j].t_ns))
+        hist.prune()
+        return event.accepted
+
+    def _process_noise(self, x: FloatArray, dt: float) -> FloatArray:
+        p = self.params
+        q = self._q
+        travelled = math.hypot(x[m.U], x[m.V]) * dt
+        q[m.X, m.X] = q[m.Y, m.Y] = (
+            p.drift_floor_m_per_sqrt_s**2 * dt + p.drift_sigma_m_per_sqrt_m**2 * travelled
+        )
+        q[m.TH, m.TH] = THETA_NOISE_RAD2_PER_S * dt
+        q[m.U, m.U] = q[m.V, m.V] = p.accel_sigma_m_s2**2 * dt
+        q[m.OM, m.OM] = p.alpha_sigma_rad_s2**2 * dt
+        q[m.BIAS, m.BIAS] = p.gyro_bias_walk_rad_s_per_sqrt_s**2 * dt
+        return q
+
+    def _predict(self, t_ns: int) -> None:
+        assert self._t_ns is not None
+        remaining = (t_ns - self._t_ns) / 1e9
+        kf = self._kf
+        while remaining > 0.0:
+            dt = min(remaining, MAX_PREDICT_STEP_S)
+            vx, vy, _ = m.field_velocity(kf.x)
+            self._odometer += (abs(vx) * dt, abs(vy) * dt)
+            kf.Q = self._process_noise(kf.x, dt)
+            kf.dt = dt
+            kf.predict()
+            remaining -= dt
+        if t_ns > self._t_ns:
+            self._t_ns = t_ns
+
+    def _update(
+        self, kind: str, z: FloatArray, r: FloatArray, residual: Any, gate: float | None,
+        r_gate: FloatArray | None = None,
+    ) -> tuple[bool, FloatArray]:  # fmt: skip
+        """Gate on ``r_gate`` (default ``r``), then update with ``r``; returns (accepted, y)."""
+        kf = self._kf
+        hjac, hx = _H_FUNCS[kind]
+        h = hjac(kf.x)
+        y = residual(z, hx(kf.x))
+        if gate is not None:
+            s = h @ kf.P @ h.T + (r if r_gate is None else r_gate)
+            d2 = float(y[0] * y[0] / s[0, 0]) if y.size == 1 else float(y @ np.linalg.solve(s, y))
+            if not d2 <= gate:  # also refuses NaN
+                return False, y
+        kf.update(z, hjac, hx, R=r, residual=residual)
+        kf.x[m.TH] = m.wrap(kf.x[m.TH])
+        kf.P = 0.5 * (kf.P + kf.P.T)
+        return True, y
+
+    def _apply(self, ev: Event, *, first: bool) -> None:
+        self._predict(ev.t_ns)
+        handler = getattr(self, "_apply_" + ev.kind)
+        accepted = handler(ev, first)
+        if first:
+            ev.accepted = accepted
+            self.stats.count(_STAT_NAMES.get(ev.kind) or ev.data[2], accepted)
+
+    def _apply_odo_f(self, ev: Event, first: bool) -> bool:
+        vx_f, vy_f, om = ev.data
+        u, v = m.body_from_field(vx_f, vy_f, float(self._kf.x[m.TH]))
+        return self._apply_odo(u, v, om, 0.0)
+
+    def _apply_odo_b(self, ev: Event, first: bool) -> bool:
+        return self._apply_odo(*ev.data)
+
+    def _apply_odo(self, u: float, v: float, om: float, slip_m_s: float) -> bool:
+        p = self.params
+        sv = p.odo_sigma_m_s + p.odo_slip_frac * math.hypot(u, v) + slip_m_s
+        sw = p.odo_sigma_rad_s + p.odo_turn_slip_frac * abs(om) + slip_m_s / self.drive.l
+        r = np.diag([sv * sv, sv * sv, sw * sw])
+        self._update("odo", np.array([u, v, om]), r, m.residual_plain, None)
+        return True
+
+    def _apply_gyro(self, ev: Event, first: bool) -> bool:
+        rate, heading = ev.data
+        p = self.params
+        r = np.array([[p.gyro_sigma_rad_s**2]])
+        ok, _ = self._update("gyro", np.array([rate]), r, m.residual_plain, GYRO_GATE_CHI2)
+        if (
+            ok
+            and heading is not None
+            and ev.t_ns - self._heading_t_ns >= p.gyro_heading_period_s * 1e9
+        ):
+            rh = np.array([[math.radians(p.gyro_heading_sigma_deg) ** 2]])
+            self._update("heading", np.array([heading]), rh, m.residual_heading, None)
+            self._heading_t_ns = ev.t_ns
+        return ok
+
+    def _apply_pos(self, ev: Event, first: bool) -> bool:
+        z, r_rep, source = ev.data
+        p = self.params
+        floor = p.vision_min_sigma_m**2
+        r_rep = r_rep + np.diag(np.maximum(0.0, floor - np.diag(r_rep)))
+        d = np.sqrt(self._inflation(source, ev.t_ns))
+        r_use = r_rep * np.outer(d, d)
+        ok, y = self._update("pos", z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep)
+        if ok:
+            self._vision[source] = (ev.t_ns, self._odometer.copy())
+            self._source = source
+        if ev.shift is not None:
+            self._shift(ev.shift)
+        elif first:
+            verdict = self._kidnap.observe(ev.t_ns, y, ok)
+            if verdict is not None:
+                ev.shift = verdict.offset_xy
+                self._shift(ev.shift)
+                self._kidnap.reset()
+                self.stats.kidnaps += 1
+                self.stats.last_kidnap_t_ns = ev.t_ns
+                log.warning(
+                    "vision disagrees persistently (%d of %d fixes rejected, spread %.2f m): "
+                    "kidnapped robot, re-initialising position by (%.2f, %.2f) m",
+                    verdict.n_rejected, verdict.n_total, verdict.spread_m, *verdict.offset_xy,
+                )  # fmt: skip
+        return ok
+
+    def _inflation(self, source: str, t_ns: int) -> FloatArray:
+        """Per axis, how many fixes share one error (the R inflation, >= 1).
+
+        A cell-level position error repeats until the robot crosses into another cell,
+        and per axis: driving along a row leaves the across-row error unchanged however
+        far the robot goes. So the share of fresh information in a fix is the distance
+        driven along that axis since the last accepted fix over the decorrelation
+        distance, plus the time since over the decorrelation time (image noise, other
+        robots moving); R is divided by that share.
+        """
+        last = self._vision.get(source)
+        if last is None:
+            return np.ones(2)
+        p = self.params
+        fresh = (self._odometer - last[1]) / max(p.vision_decorrelation_m, 1e-9)
+        fresh += (t_ns - last[0]) / 1e9 / p.vision_decorrelation_s
+        return np.clip(1.0 / np.maximum(fresh, 1e-9), 1.0, p.vision_max_inflation)
+
+    def _shift(self, offset: tuple[float, float]) -> None:
+        kf = self._kf
+        kf.x[m.X] += offset[0]
+        kf.x[m.Y] += offset[1]
+        kf.P[0:2, :] = 0.0
+        kf.P[:, 0:2] = 0.0
+        kf.P[0, 0] = kf.P[1, 1] = self.params.kidnap_sigma_m**2
+        self._vision.clear()
+        self._source = "reinit"
+
+    def _apply_pose(self, ev: Event, first: bool) -> bool:
+        z, r, source = ev.data
+        ok, _ = self._update("pose", z, r, m.residual_pose, self.params.gate_chi2_pose)
+        if ok:
+            self._source = source
+        return ok
+
+    def _apply_set(self, ev: Event, first: bool) -> bool:
+        x, y, th = ev.data
+        kf, p = self._kf, self.params
+        kf.x[m.X], kf.x[m.Y], kf.x[m.TH] = x, y, th
+        kf.P[0:3, :] = 0.0
+        kf.P[:, 0:3] = 0.0
+        kf.P[0, 0] = kf.P[1, 1] = p.set_pose_sigma_m**2
+        kf.P[2, 2] = math.radians(p.set_pose_sigma_deg) ** 2
+        self._vision.clear()
+        self._source = "set_pose"
+        if first:
+            self._kidnap.reset()
+        return True
