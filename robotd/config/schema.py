@@ -96,6 +96,9 @@ class OmniSection:
     robot_mask_radius_px: float = opt(30.0, min=0.0, doc="robot body hidden inside this")
     calib_radius_px: list[float] = opt([30.0, 60.0, 90.0, 120.0, 140.0, 155.0, 166.0, 174.0, 180.0])
     calib_ground_m: list[float] = opt([0.25, 0.55, 1.0, 1.8, 2.8, 4.0, 5.5, 7.5, 10.0])
+    center_offset_px: list[float] = opt(
+        [0.0, 0.0], min=-50.0, max=50.0, doc="mirror centre minus frame centre (du, dv), px"
+    )
 
 
 @dataclass(frozen=True)
@@ -199,6 +202,14 @@ class SimSection:
     seed: int = opt(0, min=0)
     realtime: bool = opt(True, doc="false: run as fast as possible")
     opponents: int = opt(3, min=0, max=10)
+    camera_height_m: float = opt(0.65, min=0.05, max=3.0, doc="mirror viewpoint above the floor")
+    robot_height_m: float = opt(0.75, min=0.05, max=3.0, doc="other robots' height (occlusion)")
+    robot_radius_m: float = opt(0.25, min=0.05, max=1.0, doc="robots' footprint radius")
+    texture_res_m: float = opt(0.02, min=0.005, max=0.1, doc="top-down field texture pixel")
+    scene_variants: int = opt(8, min=1, max=64, doc="surroundings/carpet variants to draw from")
+    misalign_max_px: float = opt(3.0, min=0.0, max=20.0, doc="random mirror-centre jitter")
+    noise_sigma_max: float = opt(6.0, min=0.0, max=50.0, doc="largest sensor noise std, grey levels")
+    people_max: int = opt(6, min=0, max=30, doc="people standing around the field, at most")
 
 
 @dataclass(frozen=True)
