@@ -28,6 +28,7 @@ from firmware_iface.errors import (
     UnknownTypeError,
     VersionError,
 )
+from firmware_iface.messages import *  # noqa: F403  (the codec is where users import messages from)
 from firmware_iface.messages import (
     CRC,
     CRC_INIT,
@@ -38,7 +39,6 @@ from firmware_iface.messages import (
     PROTOCOL_VERSION,
     Message,
 )
-from firmware_iface.messages import *  # noqa: F403  (the codec is where users import messages from)
 
 DELIMITER = b"\x00"
 _MIN_FRAME = HEADER.size + CRC.size
@@ -69,12 +69,16 @@ def encode(msg: Message, seq: int = 0, *, version: int = PROTOCOL_VERSION) -> by
     return cobs.encode(raw) + DELIMITER
 
 
-def decode_frame(frame: bytes, *, version: int = PROTOCOL_VERSION) -> Packet:
+def decode_frame(
+    frame: bytes, *, version: int = PROTOCOL_VERSION, any_version: frozenset[int] = frozenset()
+) -> Packet:
     """Decode one frame's bytes (between delimiters, with or without the trailing 0x00).
 
     Raises FramingError, LengthError, CrcError, VersionError, UnknownTypeError or
     FieldError (all ProtocolError), checked in that order: a frame damaged in transit
-    fails the CRC before its header fields are believed.
+    fails the CRC before its header fields are believed. Types in ``any_version`` are
+    accepted whatever the header's version: an MCU passes {IDENTITY_REQUEST}, whose layout
+    is frozen across versions, so that it can answer a host of another version.
     """
     if frame.endswith(DELIMITER):
         frame = frame[:-1]
@@ -100,7 +104,7 @@ def decode_frame(frame: bytes, *, version: int = PROTOCOL_VERSION) -> Packet:
             "(bytes corrupted or lost on the line)"
         )
     ver, mtype, seq = HEADER.unpack_from(raw)
-    if ver != version:
+    if ver != version and mtype not in any_version:
         raise VersionError(
             f"frame has protocol version {ver}, this codec speaks {version}: "
             "flash firmware built for this protocol version",
@@ -112,8 +116,7 @@ def decode_frame(frame: bytes, *, version: int = PROTOCOL_VERSION) -> Packet:
     body = raw[HEADER.size : -CRC.size]
     if len(body) != cls.STRUCT.size:
         raise LengthError(
-            f"{cls.__name__} body is {len(body)} bytes, protocol v{ver} defines "
-            f"{cls.STRUCT.size}"
+            f"{cls.__name__} body is {len(body)} bytes, protocol v{ver} defines {cls.STRUCT.size}"
         )
     try:
         msg = cls.unpack_body(body)
@@ -153,8 +156,10 @@ class FrameDecoder:
         *,
         version: int = PROTOCOL_VERSION,
         on_error: Callable[[ProtocolError], None] | None = None,
+        any_version: frozenset[int] = frozenset(),
     ) -> None:
         self.version = version
+        self.any_version = any_version
         self.on_error = on_error
         self._buf = bytearray()
         self._discarding = False
@@ -223,7 +228,7 @@ class FrameDecoder:
 
     def _decode(self, frame: bytes, out: list[Packet]) -> None:
         try:
-            pkt = decode_frame(frame, version=self.version)
+            pkt = decode_frame(frame, version=self.version, any_version=self.any_version)
         except ProtocolError as err:
             self._error(err)
             return

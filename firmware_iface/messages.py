@@ -306,9 +306,7 @@ class SetConfig(Message):
 
     def clamped(self) -> SetConfig:
         """The values an MCU applies (each clamped into CONFIG_LIMITS_MS)."""
-        vals = {
-            n: min(max(getattr(self, n), lo), hi) for n, (lo, hi) in CONFIG_LIMITS_MS.items()
-        }
+        vals = {n: min(max(getattr(self, n), lo), hi) for n, (lo, hi) in CONFIG_LIMITS_MS.items()}
         return SetConfig(**vals)
 
 

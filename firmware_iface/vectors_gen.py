@@ -64,12 +64,18 @@ VALID: list[tuple[str, int, m.Message]] = [
             reset_cause=m.ResetCause.POWER_ON,
         ),
     ),
-    ("odometry", 100, m.Odometry(mcu_time_us=123456789, ticks=(1000, -1000, 2147483647, -2147483648))),
+    (
+        "odometry",
+        100,
+        m.Odometry(mcu_time_us=123456789, ticks=(1000, -1000, 2147483647, -2147483648)),
+    ),
     ("odometry_zeros", 0, m.Odometry(mcu_time_us=0, ticks=(0, 0, 0, 0))),
     (
         "imu_raw",
         65000,
-        m.ImuRaw(mcu_time_us=0xFFFFFFFF, accel=(16384, -1, 0), gyro=(-32768, 32767, 131), temp=-521),
+        m.ImuRaw(
+            mcu_time_us=0xFFFFFFFF, accel=(16384, -1, 0), gyro=(-32768, 32767, 131), temp=-521
+        ),
     ),
     ("buttons", 11, m.Buttons(mcu_time_us=5000, state=m.Button.HEADING_OFFSET, heading_presses=2)),
     ("ball", 12, m.Ball(mcu_time_us=6000, present=1, raw=873)),
@@ -127,13 +133,33 @@ def _malformed() -> list[tuple[str, bytes, str]]:
     wheel_body = struct.pack("<4f", 1.0, 2.0, 3.0, 4.0)
     return [
         ("bad_crc", cobs.encode(bytes(flipped)) + b"\x00", "CrcError"),
-        ("bad_crc_in_crc", cobs.encode(bytes(raw[:-1]) + bytes([raw[-1] ^ 0xFF])) + b"\x00", "CrcError"),
+        (
+            "bad_crc_in_crc",
+            cobs.encode(bytes(raw[:-1]) + bytes([raw[-1] ^ 0xFF])) + b"\x00",
+            "CrcError",
+        ),
         ("too_short", cobs.encode(b"\x01\x02\x00") + b"\x00", "LengthError"),
-        ("wrong_body_length", _raw_frame(1, m.MsgType.WHEEL_SPEEDS, 1, wheel_body[:12]), "LengthError"),
-        ("body_too_long_for_type", _raw_frame(1, m.MsgType.KICK, 1, b"\x14\x00\x00"), "LengthError"),
+        (
+            "wrong_body_length",
+            _raw_frame(1, m.MsgType.WHEEL_SPEEDS, 1, wheel_body[:12]),
+            "LengthError",
+        ),
+        (
+            "body_too_long_for_type",
+            _raw_frame(1, m.MsgType.KICK, 1, b"\x14\x00\x00"),
+            "LengthError",
+        ),
         ("unknown_type", _raw_frame(1, 0x7E, 1, b"\x01\x02"), "UnknownTypeError"),
-        ("wrong_version", _raw_frame(2, m.MsgType.HEARTBEAT, 1, b"\x01\x02\x03\x04"), "VersionError"),
-        ("version_zero", _raw_frame(0, m.MsgType.HEARTBEAT, 1, b"\x01\x02\x03\x04"), "VersionError"),
+        (
+            "wrong_version",
+            _raw_frame(2, m.MsgType.HEARTBEAT, 1, b"\x01\x02\x03\x04"),
+            "VersionError",
+        ),
+        (
+            "version_zero",
+            _raw_frame(0, m.MsgType.HEARTBEAT, 1, b"\x01\x02\x03\x04"),
+            "VersionError",
+        ),
         ("cobs_code_past_end", b"\x09\x01\x02\x03\x00", "FramingError"),
         ("cobs_second_block_short", b"\x02\x01\x05\x01\x00", "FramingError"),
         (
@@ -148,7 +174,11 @@ def _malformed() -> list[tuple[str, bytes, str]]:
         ),
         ("kick_zero_pulse", _raw_frame(1, m.MsgType.KICK, 1, b"\x00\x00"), "FieldError"),
         ("kick_pulse_too_long", _raw_frame(1, m.MsgType.KICK, 1, b"\x33\x00"), "FieldError"),
-        ("catcher_out_of_range", _raw_frame(1, m.MsgType.CATCHER, 1, struct.pack("<h", 1001)), "FieldError"),
+        (
+            "catcher_out_of_range",
+            _raw_frame(1, m.MsgType.CATCHER, 1, struct.pack("<h", 1001)),
+            "FieldError",
+        ),
         ("too_long", b"\x01" * (m.MAX_ENCODED_BYTES + 1) + b"\x00", "FrameTooLongError"),
     ]
 

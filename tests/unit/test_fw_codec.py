@@ -72,7 +72,9 @@ def test_streaming_decoder_counts_malformed_and_keeps_going(vec):
 
 
 def test_version_error_carries_the_version_seen():
-    frame = bytes.fromhex(next(v for v in VECTORS["malformed"] if v["name"] == "wrong_version")["frame"])
+    frame = bytes.fromhex(
+        next(v for v in VECTORS["malformed"] if v["name"] == "wrong_version")["frame"]
+    )
     with pytest.raises(errors.VersionError) as info:
         codec.decode_frame(frame)
     assert info.value.version == 2
@@ -124,7 +126,9 @@ def test_sender_restart_is_not_counted_as_65k_losses():
 
 def test_idle_delimiters_are_not_frames():
     dec = codec.FrameDecoder()
-    assert dec.feed(b"\x00\x00\x00" + codec.encode(m.Kick(pulse_ms=3)) + b"\x00") == [m.Kick(pulse_ms=3)]
+    assert dec.feed(b"\x00\x00\x00" + codec.encode(m.Kick(pulse_ms=3)) + b"\x00") == [
+        m.Kick(pulse_ms=3)
+    ]
     assert dec.errors == 0
 
 
@@ -147,8 +151,13 @@ def test_frame_with_valid_crc_but_cobs_overhead_ok():
 
 
 def test_set_config_clamps_into_limits():
-    c = m.SetConfig(watchdog_timeout_ms=1, link_timeout_ms=60000, odometry_period_ms=5,
-                    imu_period_ms=0, status_period_ms=9)
+    c = m.SetConfig(
+        watchdog_timeout_ms=1,
+        link_timeout_ms=60000,
+        odometry_period_ms=5,
+        imu_period_ms=0,
+        status_period_ms=9,
+    )
     got = c.clamped()
     assert (got.watchdog_timeout_ms, got.link_timeout_ms, got.status_period_ms) == (20, 10000, 10)
     assert got.imu_period_ms == 0 and got.odometry_period_ms == 5
