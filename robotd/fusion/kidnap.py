@@ -5,20 +5,22 @@ and put down elsewhere makes *every* fix disagree, and by the *same* offset, onc
 motion since each capture is accounted for. The detector therefore watches the
 residuals ``z - h(x)`` of position fixes, each taken at the fix's own capture time
 against the odometry-propagated state (so robot motion cancels out), and declares a
-kidnapping when, inside a sliding window:
+kidnapping when, among the last ``ceil(min_rejects / reject_frac)`` fixes (none older
+than ``window_s``):
 
-- at least ``min_rejects`` fixes were rejected by the gate,
-- they are at least ``reject_frac`` of all fixes in the window, and
+- at least ``min_rejects`` were rejected by the gate (so at least ``reject_frac`` of
+  them), and
 - the rejected residuals agree with each other: their median absolute deviation from
   the median is below ``spread_m`` in both axes.
 
-Scattered outliers fail the last test; a kidnapping passes all three within a second
-or so at the CNN rate. The answer is the median offset, which the filter adds to its
+Scattered outliers fail the last test; a kidnapping passes both after about
+``min_rejects`` fixes (0.6 s at 10 Hz with the defaults). The answer is the median offset, which the filter adds to its
 position (and inflates the position covariance).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -42,9 +44,9 @@ class KidnapDetector:
     """Sliding-window test over vision residuals (see the module docstring).
 
     Args:
-        window_s: length of the window (s).
+        window_s: the oldest fix considered (s before the newest).
         min_rejects: rejected fixes needed inside the window.
-        reject_frac: minimum share of rejected fixes among all fixes in the window.
+        reject_frac: minimum share of rejected fixes among the fixes considered.
         spread_m: maximum median absolute deviation (m) of the rejected residuals.
     """
 
@@ -60,7 +62,8 @@ class KidnapDetector:
         self.min_rejects = min_rejects
         self.reject_frac = reject_frac
         self.spread_m = spread_m
-        self._log: deque[tuple[int, bool, float, float]] = deque()
+        self.n_recent = math.ceil(min_rejects / max(reject_frac, 1e-9))
+        self._log: deque[tuple[int, bool, float, float]] = deque(maxlen=self.n_recent)
 
     def reset(self) -> None:
         """Forget the window (after a re-initialisation or ``set_pose``)."""
@@ -76,7 +79,7 @@ class KidnapDetector:
             return None
         rejected = [(rx, ry) for _, ok, rx, ry in self._log if not ok]
         n_rej, n_all = len(rejected), len(self._log)
-        if n_rej < self.min_rejects or n_rej < self.reject_frac * n_all:
+        if n_rej < self.min_rejects:
             return None
         r = np.asarray(rejected)
         med = np.median(r, axis=0)
