@@ -153,15 +153,15 @@ class FusionSection:
     gyro_heading_sigma_deg: float = opt(3.0, min=0.01, doc="std of an integrated-gyro heading")
     gyro_heading_period_s: float = opt(1.0, min=0.0, doc="use a gyro heading at most this often")
     gyro_bias_sigma_rad_s: float = opt(0.003, min=0.0, doc="initial std of the residual gyro bias")
-    gyro_bias_walk_rad_s_per_sqrt_s: float = opt(2e-4, min=0.0, doc="gyro bias random walk")
+    gyro_bias_walk_rad_s_per_sqrt_s: float = opt(1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))")
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(0.75, min=0.0, doc="travel over which CNN errors decorrelate")
     vision_decorrelation_s: float = opt(2.0, min=0.01, doc="time over which CNN errors decorrelate at rest")
     vision_max_inflation: float = opt(25.0, min=1.0, doc="cap on the correlated-error R inflation")
     kidnap_window_s: float = opt(2.0, min=0.1, doc="window for the kidnapped-robot test")
     kidnap_min_rejects: int = opt(6, min=2, doc="rejected fixes in the window before re-initialising")
-    kidnap_reject_frac: float = opt(0.8, min=0.0, max=1.0, doc="share of fixes rejected in the window")
-    kidnap_spread_m: float = opt(0.6, min=0.01, doc="rejected fixes must agree within this (MAD)")
+    kidnap_reject_frac: float = opt(0.75, min=0.01, max=1.0, doc="share of the recent fixes rejected")
+    kidnap_spread_m: float = opt(0.4, min=0.01, doc="rejected fixes must agree within this (MAD)")
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
 
 
