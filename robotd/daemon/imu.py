@@ -1,0 +1,91 @@
+"""The ``imu`` task: gyro samples (any backend) -> EKF, and the heading-offset button.
+
+The IMU source (robotd.sensors.open_imu) calibrates the bias at start-up, integrates the
+eq. 7 heading and queues :class:`~robotd.sensors.imu.source.GyroSample` for the loop:
+``mpu6050`` and ``sim`` read the chip in their own thread, ``mcu`` is fed by the MCU
+bridge from IMU_RAW frames. This task hands each sample to the filter in time order and
+tells the safety gate the gyro is fresh; until calibration is done nothing reaches the
+filter and the gate sees a stale gyro, so the robot cannot move on an uncalibrated heading.
+
+The source lives as long as the daemon (its heading offset θ_o must survive a task
+restart); only a source that could not be opened at all is made again.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from typing import TYPE_CHECKING, Any, Final
+
+from robotd.config import Config
+from robotd.errors import SensorTimeoutError
+from robotd.sensors import open_imu
+
+if TYPE_CHECKING:
+    from robotd.daemon.service import Daemon
+    from robotd.sensors.imu.source import ImuSource
+
+log = logging.getLogger(__name__)
+
+SAMPLE_TIMEOUT_S: Final = 0.25  # no gyro this long: the IMU is failed (DESIGN.md 8)
+STATES: Final = {"ok": "ok", "degraded": "degraded", "calibrating": "degraded",
+                 "starting": "degraded"}  # fmt: skip
+
+
+class ImuTask:
+    """Owns the daemon's IMU source."""
+
+    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+        self.cfg = cfg
+        self.daemon = daemon
+        self.source: ImuSource | None = None
+        self.samples = 0
+        if cfg.imu.backend == "mcu":  # fed from the MCU link; nothing to open
+            self.source = open_imu(cfg.imu)
+
+    def _open(self) -> ImuSource:
+        if self.source is None:
+            bus: Any = self.daemon.sim.imu_bus if self.daemon.sim is not None else None
+            self.source = open_imu(self.cfg.imu, bus=bus, seed=self.cfg.sim.seed)
+        return self.source
+
+    def set_heading(self, theta_f: float = math.pi / 2) -> None:
+        """The paper's button: θ_o such that θ_f = ``theta_f`` now."""
+        if self.source is not None:
+            self.source.heading.set_offset_for(theta_f)
+
+    async def run(self) -> None:
+        """The ``imu`` task: every sample to the EKF."""
+        comp = self.daemon.health.component("imu")
+        source = await asyncio.to_thread(self._open)  # opening /dev/i2c-N may touch the disk
+        source.start()
+        ekf, gate = self.daemon.ekf, self.daemon.motion.gate
+        while True:
+            try:
+                sample = await source.get(SAMPLE_TIMEOUT_S)
+            except SensorTimeoutError as err:
+                if source.state == "calibrating":
+                    comp.degraded("calibrating the gyro bias: keep the robot still")
+                else:
+                    comp.failed(str(err))
+                    comp.fault("sample_timeouts")
+                continue
+            batch = [sample, *source.drain()]
+            for s in batch:
+                ekf.update_gyro(s.t_ns, s.rate_rad_s, s.heading_rad)
+            gate.sensor_seen("gyro", batch[-1].t_ns)
+            self.samples += len(batch)
+            comp.tick("samples", len(batch))
+            state = source.state
+            if state == "ok":
+                comp.ok()
+            else:
+                comp.set(
+                    STATES.get(state, "failed"), f"IMU {state}: {source.last_error or 'see stats'}"
+                )
+
+    def close(self) -> None:
+        """Close the source (idempotent)."""
+        if self.source is not None:
+            self.source.close()

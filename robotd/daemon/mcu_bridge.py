@@ -1,0 +1,218 @@
+"""The microcontroller side of the daemon: odometry and relayed gyro in, wheel commands out.
+
+:class:`McuBridge.run` (the supervised ``mcu`` task) owns a
+:class:`firmware_iface.link.McuLink`, which connects, handshakes, heartbeats and reconnects
+by itself; this task turns what arrives into measurements:
+
+- ODOMETRY (cumulative ticks) -> wheel angular speeds over the MCU's own clock ->
+  ``PoseEkf.update_wheels`` at the sample's host time;
+- IMU_RAW (with ``[imu] backend = "mcu"``) -> the McuImuSource the imu task reads;
+- BUTTONS -> a new heading-offset press is the paper's button;
+- STATUS -> health (watchdog trips, faults, battery); IDENTITY with nonce 0 -> an MCU
+  reset mid-run: the odometry baseline restarts, the motors were zeroed by the reset.
+
+The link being down is not a task failure (the link retries on its own): health says
+``mcu: failed``, the safety gate holds the motors, and the task keeps waiting.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import TYPE_CHECKING, Final
+
+import numpy as np
+
+from firmware_iface import messages as m
+from firmware_iface.errors import LinkDownError
+from firmware_iface.link import McuLink
+from robotd.config import Config
+
+if TYPE_CHECKING:
+    from robotd.daemon.service import Daemon
+
+log = logging.getLogger(__name__)
+
+RECV_TIMEOUT_S: Final = 0.25  # wake this often to re-judge the link's health
+# An odometry interval outside this is a reset or a lost stretch, not a speed sample.
+ODOMETRY_MAX_GAP_S: Final = 0.5
+IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, issue 4's gyro rate
+
+
+def _wrap_u32(d: int) -> int:
+    return d & 0xFFFF_FFFF
+
+
+def _wrap_i32(d: int) -> int:
+    return ((d + 0x8000_0000) & 0xFFFF_FFFF) - 0x8000_0000
+
+
+class McuBridge:
+    """Translates between the MCU link and the daemon's filter, gate and health."""
+
+    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+        self.cfg = cfg
+        self.daemon = daemon
+        self.link: McuLink | None = None
+        self.relay_imu = cfg.imu.backend == "mcu"
+        self._prev_odo: tuple[int, tuple[int, ...]] | None = None
+        self._presses: int | None = None
+        self.resets_seen = 0
+        self.last_status: m.Status | None = None
+        self.wheel_rad_s = np.zeros(4)
+        self.tx_while_down = 0
+
+    @property
+    def port(self) -> str:
+        """The serial port: the simulated MCU's pty in ``robotd sim``, else ``[mcu] port``."""
+        sim = self.daemon.sim
+        return sim.mcu_port if sim is not None else self.cfg.mcu.port
+
+    def _set_config(self) -> m.SetConfig:
+        return m.SetConfig(
+            watchdog_timeout_ms=self.cfg.mcu.watchdog_timeout_ms,
+            imu_period_ms=IMU_RELAY_PERIOD_MS if self.relay_imu else 0,
+        )
+
+    async def run(self) -> None:
+        """The ``mcu`` task: read the link forever."""
+        comp = self.daemon.health.component("mcu")
+        gate = self.daemon.motion.gate
+        async with McuLink(self.port, baud=self.cfg.mcu.baud, config=self._set_config()) as link:
+            self.link = link
+            was_up = False
+            try:
+                while True:
+                    try:
+                        msg = await link.recv(timeout_s=RECV_TIMEOUT_S)
+                    except TimeoutError:
+                        msg = None
+                    now = time.monotonic_ns()
+                    if link.connected and not was_up:
+                        self._on_connect(link)
+                    elif was_up and not link.connected:
+                        gate.mcu_lost(now)
+                        log.warning("MCU link lost: %s", link.stats.last_error or "silent")
+                    was_up = link.connected
+                    if msg is not None:
+                        gate.mcu_seen(now)
+                        self._handle(link, msg, now)
+                    self._judge(comp, link)
+            finally:
+                self.link = None
+                gate.mcu_lost(time.monotonic_ns())
+
+    def _on_connect(self, link: McuLink) -> None:
+        ident = link.identity
+        self._prev_odo = None
+        if ident is not None:
+            if ident.ticks_per_rev != self.cfg.drive.ticks_per_rev:
+                log.warning(
+                    "MCU reports %d ticks/rev but [drive] ticks_per_rev = %d; using the MCU's",
+                    ident.ticks_per_rev,
+                    self.cfg.drive.ticks_per_rev,
+                )
+            log.info(
+                "MCU connected",
+                extra={"fields": {
+                    "port": self.port, "fw": f"{ident.fw_major}.{ident.fw_minor}.{ident.fw_patch}",
+                    "board": ident.board, "reset_cause": ident.reset_cause,
+                }},
+            )  # fmt: skip
+
+    def _judge(self, comp: object, link: McuLink) -> None:
+        from robotd.daemon.health import Component
+
+        assert isinstance(comp, Component)
+        st = link.stats
+        comp.faults.update(
+            {"rx_errors": st.rx_errors, "lost_frames": st.lost_frames, "mcu_resets": st.mcu_resets,
+             "reconnects": max(0, st.connects - 1), "tx_dropped": st.tx_dropped,
+             "tx_while_down": self.tx_while_down}
+        )  # fmt: skip
+        if not math.isnan(st.rtt_ms_last):
+            comp.latency_ms("rtt", st.rtt_ms_last)
+        if not link.connected:
+            comp.failed(
+                f"MCU link {st.state.value} on {self.port}"
+                + (f": {st.last_error}" if st.last_error else "")
+            )
+            return
+        status = self.last_status
+        if status is not None and status.faults:
+            comp.degraded(f"MCU faults: {m.Fault(status.faults)!r}")
+        elif status is not None and status.watchdog_tripped and self.daemon.motion.gate.started:
+            comp.degraded(f"MCU watchdog tripped: no wheel command for {status.cmd_age_ms} ms")
+        else:
+            comp.ok()
+
+    def _handle(self, link: McuLink, msg: m.Message, now_ns: int) -> None:
+        comp = self.daemon.health.component("mcu")
+        if isinstance(msg, m.Odometry):
+            comp.tick("odometry")
+            self._odometry(link, msg, now_ns)
+        elif isinstance(msg, m.ImuRaw):
+            source = self.daemon.imu.source
+            if self.relay_imu and source is not None:
+                # McuImuSource maps the MCU clock itself (it also handles MCU reboots).
+                source.feed(msg.mcu_time_us, msg.gyro, msg.accel, msg.temp, rx_t_ns=now_ns)  # type: ignore[attr-defined]
+        elif isinstance(msg, m.Buttons):
+            if self._presses is not None and msg.heading_presses != self._presses:
+                log.info("heading-offset button pressed on the robot")
+                self.daemon.set_heading(math.pi / 2)
+            self._presses = msg.heading_presses
+        elif isinstance(msg, m.Status):
+            if (
+                self.last_status is not None
+                and msg.watchdog_trips > self.last_status.watchdog_trips
+            ):
+                comp.fault("watchdog_trips", msg.watchdog_trips - self.last_status.watchdog_trips)
+            self.last_status = msg
+        elif isinstance(msg, m.Identity) and msg.nonce == 0:
+            self.resets_seen += 1
+            self._prev_odo = None
+            self._presses = None
+            log.warning("MCU reset itself (reset cause %s)", msg.reset_cause)
+
+    def _odometry(self, link: McuLink, msg: m.Odometry, now_ns: int) -> None:
+        prev = self._prev_odo
+        self._prev_odo = (msg.mcu_time_us, msg.ticks)
+        if prev is None:
+            return
+        dt = _wrap_u32(msg.mcu_time_us - prev[0]) / 1e6
+        if not 0 < dt <= ODOMETRY_MAX_GAP_S:
+            self.daemon.health.component("mcu").fault("odometry_gap")
+            return
+        tpr = link.identity.ticks_per_rev if link.identity else self.cfg.drive.ticks_per_rev
+        dticks = np.array([_wrap_i32(b - a) for a, b in zip(prev[1], msg.ticks, strict=True)])
+        self.wheel_rad_s = dticks * (2.0 * math.pi / tpr) / dt
+        # Stamped at the interval's end, not its middle: MCU messages then reach the
+        # filter in time order and never make it replay (a 5 ms lag of a mean speed).
+        t_end = link.mcu_time_to_ns(msg.mcu_time_us) or now_ns
+        self.daemon.ekf.update_wheels(min(t_end, now_ns), self.wheel_rad_s)
+        self.daemon.motion.gate.sensor_seen("odometry", now_ns)
+
+    # --- commands out -------------------------------------------------------------------
+
+    def send_wheels_soon(self, wheels: np.ndarray) -> None:
+        """Write a WHEEL_SPEEDS frame now if the link is up (sync; used to stop at once)."""
+        link = self.link
+        if link is None or not link.connected:
+            self.tx_while_down += 1
+            return
+        try:
+            link.send_nowait(m.WheelSpeeds(wheel_rad_s=tuple(float(w) for w in wheels)))  # type: ignore[arg-type]
+        except LinkDownError:
+            self.tx_while_down += 1
+
+    async def send_wheels(self, wheels: np.ndarray) -> None:
+        """The control loop's send: never waits for the UART (the link queues it)."""
+        self.send_wheels_soon(wheels)
+
+    async def send_stop(self) -> None:
+        """One zero command (shutdown)."""
+        self.send_wheels_soon(np.zeros(4))
+
+    async def close(self) -> None:
+        """Nothing to do: the link closes with the task (kept for symmetry)."""

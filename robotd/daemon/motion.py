@@ -1,0 +1,152 @@
+"""The 100 Hz control task: command state -> field velocity -> safety gate -> wheel command.
+
+Modes (robotd.control.MotionController): ``idle``, ``velocity`` (a field-frame command
+that lapses after its timeout), ``goto`` (GoToPoint from the fused pose). Every tick
+passes the safety gate (robotd.control.safety.SafetyGate: start/stop, e-stop, stale
+sensors, lost pose, lost MCU link) and sends WHEEL_SPEEDS to the MCU, zeros included:
+that stream is the MCU watchdog's proof of life (firmware_iface PROTOCOL.md).
+
+:meth:`Motion.stop_now` is synchronous: it zeroes the command state and queues a zero
+wheel command at once, so a signal handler or a task failure stops the motors before it
+awaits anything.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from robotd.config import Config
+from robotd.control.motion import MotionController
+from robotd.daemon.loops import RateLoop
+from robotd.errors import CommandError
+
+if TYPE_CHECKING:
+    from robotd.daemon.service import Daemon
+
+log = logging.getLogger(__name__)
+
+
+class Motion:
+    """Command state and the control loop of one daemon (robotd.control.MotionController)."""
+
+    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+        self.cfg = cfg
+        self.daemon = daemon
+        self.ctl = MotionController(cfg)
+        self.gate = self.ctl.gate
+        self.loop = RateLoop(cfg.control.rate_hz)
+        self.stop_reason: str | None = "not_started"
+        self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
+        self.goals_reached = 0
+        self.last_gate_reason: str | None = None
+
+    @property
+    def mode(self) -> str:
+        """idle, velocity or goto."""
+        return self.ctl.mode
+
+    # --- commands (called on the loop by the command handler) ---------------------------
+
+    def start(self) -> None:
+        """Allow motion (the gate still checks sensors, pose and link each tick)."""
+        now = time.monotonic_ns()
+        if self.gate.estop_reason is not None:
+            self.gate.clear_estop(now)
+        self.gate.start(now)
+        self.stop_reason = None
+
+    def stop(self, reason: str = "stop command") -> None:
+        """Stop now and refuse motion until the next start."""
+        self.gate.stop(time.monotonic_ns())
+        self.stop_now(reason)
+
+    def goto(self, x: float, y: float, theta: float | None) -> dict[str, Any]:
+        """Drive to (x, y) m, ending at ``theta`` rad (None: the heading now)."""
+        self._require_started("goto")
+        now = time.monotonic_ns()
+        goal_theta = self.daemon.ekf.estimate().theta if theta is None else theta
+        self.ctl.goto(now, x, y, goal_theta)
+        return {"goal": {"x": x, "y": y, "theta": goal_theta}}
+
+    def velocity(self, vx: float, vy: float, omega: float, timeout_s: float | None) -> None:
+        """Drive at this field-frame velocity (m/s, m/s, rad/s) for ``timeout_s`` s."""
+        self._require_started("velocity")
+        self.ctl.command_velocity(time.monotonic_ns(), vx, vy, omega, timeout_s)
+
+    def _require_started(self, what: str) -> None:
+        if not self.gate.started:
+            reason = self.gate.estop_reason or self.stop_reason or "not started"
+            raise CommandError(f"motion is stopped ({reason}); send start first")
+
+    def stop_now(self, reason: str) -> None:
+        """Drop the command and send zero wheels at once (sync; safe from a signal handler).
+
+        The limiter is reset too: this is a stop, not a ramp-down.
+        """
+        if self.mode != "idle" or np.any(self.last_wheels != 0):
+            log.info("motors stop: %s", reason)
+        now = time.monotonic_ns()
+        self.ctl.halt(now)
+        self.ctl.limiter.reset(now)
+        self.ctl.nav.limiter.reset(now)
+        self.stop_reason = reason
+        self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
+        self.daemon.mcu.send_wheels_soon(self.last_wheels)
+
+    # --- the loop -------------------------------------------------------------------------
+
+    def step(self, t_ns: int) -> np.ndarray:
+        """One control tick at ``t_ns``: the wheel speeds (rad/s) to send."""
+        ekf = self.daemon.ekf
+        est = ekf.estimate(max(t_ns, ekf.t_ns or 0))
+        self.gate.pose_seen(t_ns, _sigma_xy(est.cov3))
+        was = self.mode
+        out = self.ctl.step(t_ns, est.x, est.y, est.theta)
+        if out.goal_reached and was == "goto" and self.mode == "idle":
+            self.goals_reached += 1
+            self.stop_reason = "goal reached"
+            log.info("goal reached", extra={"fields": {"x": round(est.x, 3), "y": round(est.y, 3)}})
+        elif was == "velocity" and self.mode == "idle":
+            self.stop_reason = "velocity command expired"
+        if out.output.reason != self.last_gate_reason:
+            if out.output.reason is not None and self.gate.started:
+                log.info("safety gate holds the motors: %s", out.output.reason)
+            self.last_gate_reason = out.output.reason
+        return out.output.wheel_rad_s
+
+    async def run(self) -> None:
+        """The control task: :meth:`step` at ``[control] rate_hz`` on an absolute schedule."""
+        comp = self.daemon.health.component("control")
+        comp.latencies["jitter"] = self.loop.jitter
+        comp.ok()
+        async for tick_ns in self.loop:
+            wheels = self.step(tick_ns)
+            self.last_wheels = wheels
+            await self.daemon.mcu.send_wheels(wheels)
+            comp.tick("ticks")
+
+    def snapshot(self) -> dict[str, Any]:
+        """The ``motion`` part of the health message."""
+        if self.gate.started:
+            reason = self.last_gate_reason
+        else:
+            reason = self.gate.estop_reason or self.stop_reason or "not_started"
+        return {
+            "enabled": bool(self.gate.started),
+            "mode": self.mode,
+            "stop_reason": reason,
+            "pose_rate_hz": 1e9 / self.daemon.pose_loop.period_ns,
+        }
+
+
+def _sigma_xy(cov3: np.ndarray) -> float:
+    """Largest position std (m) of a 3x3 pose covariance; inf when it is not finite."""
+    c = np.asarray(cov3, dtype=np.float64)[:2, :2]
+    if not np.all(np.isfinite(c)):
+        return math.inf
+    return float(math.sqrt(max(0.0, float(np.linalg.eigvalsh(0.5 * (c + c.T))[-1]))))

@@ -1,0 +1,345 @@
+"""The daemon: one asyncio service wiring sensors, vision, fusion, control and ZeroMQ.
+
+DESIGN.md sections 2, 6 and 7. One process, one loop. What blocks runs elsewhere: the
+camera grab and the I2C reads in their own threads (robotd.sensors), onnxruntime in an
+executor (vision.py), the serial port through the MCU link's transport. The EKF lives on
+the loop and takes every measurement with its acquisition time; the CNN's result comes
+one inference late and the filter replays it into its history.
+
+Tasks (each under :class:`~robotd.daemon.supervisor.Supervisor`): ``mcu`` (link,
+odometry, relayed gyro, buttons, status), ``imu`` (direct I2C, when configured),
+``vision`` (camera + CNN), ``control`` (100 Hz wheel commands), ``pose`` (publisher),
+``health`` (health topic, sd_notify STATUS and WATCHDOG), ``commands`` (REP socket).
+A task failure is logged, shown on ``health``, stops the motors, and the task restarts
+with backoff. SIGTERM / SIGINT: the motors stop first, then everything closes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+import sys
+import time
+from typing import TYPE_CHECKING, Any, Final
+
+import numpy as np
+import zmq.asyncio
+
+from robotd.config import Config
+from robotd.daemon.commands import CommandHandler
+from robotd.daemon.health import Health
+from robotd.daemon.imu import ImuTask
+from robotd.daemon.loops import RateLoop
+from robotd.daemon.mcu_bridge import McuBridge
+from robotd.daemon.motion import Motion
+from robotd.daemon.sdnotify import SdNotifier
+from robotd.daemon.supervisor import Supervisor
+from robotd.daemon.vision import VisionTask
+from robotd.net.commands import CommandServer
+from robotd.net.publisher import Publisher
+from robotd.net.schema import (
+    SCHEMA_VERSION,
+    TOPIC_HEALTH,
+    TOPIC_POSE,
+    CommandLimits,
+    pose_message,
+)
+
+if TYPE_CHECKING:
+    from robotd.daemon.simrobot import SimRobot
+    from robotd.fusion.types import PoseEstimate
+
+log = logging.getLogger(__name__)
+
+# The watchdog ping is withheld when the control loop or the pose publisher has not
+# ticked for this long: the loop may turn while the pipeline is wedged.
+PIPELINE_STALL_S: Final = 1.0
+# Python's GIL hand-off interval (default 5 ms) bounds how long a busy sensor thread can
+# hold the loop thread off; 1 ms keeps the 100 Hz control loop inside its jitter budget.
+GIL_SWITCH_INTERVAL_S: Final = 0.001
+# The heading button says nothing about position: a variance this wide leaves x, y alone.
+HEADING_ONLY_XY_VAR_M2: Final = 1e4
+HEADING_BUTTON_VAR_RAD2: Final = math.radians(1.0) ** 2  # the robot is placed by eye
+
+
+class Daemon:
+    """The robotd service for ``cfg``; ``sim`` is the simulated robot to run against.
+
+    ``await daemon.run()`` serves until SIGTERM / SIGINT / :meth:`request_stop` (or
+    ``duration_s``). Raises ConfigError before serving when an endpoint cannot be bound
+    or the config cannot work; runtime faults never end :meth:`run`, they degrade health.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        sim: SimRobot | None = None,
+        notifier: SdNotifier | None = None,
+        context: zmq.asyncio.Context | None = None,
+    ) -> None:
+        from robotd.fusion.ekf import PoseEkf  # the daemon depends on all; import late
+
+        self.cfg = cfg
+        self.sim = sim
+        self.notifier = notifier or SdNotifier()
+        self.health = Health()
+        self.ekf = PoseEkf.from_config(cfg)
+        self.supervisor = Supervisor(self.health, on_failure=self._on_task_failure)
+        self._ctx = context or zmq.asyncio.Context()
+        self._own_ctx = context is None
+        self.pose_loop = RateLoop(cfg.net.pose_rate_hz)
+        self.motion = Motion(cfg, self)
+        self.imu = ImuTask(cfg, self)
+        self.mcu = McuBridge(cfg, self)
+        self.vision = VisionTask(cfg, self)
+        self.commands = CommandHandler(self)
+        self.pub: Publisher | None = None
+        self.cmd: CommandServer | None = None
+        self.started_ns = time.monotonic_ns()
+        self.pose_seq = 0
+        self.health_seq = 0
+        self.last_cell: tuple[int, float] | None = None
+        self.ready = asyncio.Event()
+        self._stop = asyncio.Event()
+        self.stop_reason: str | None = None
+        self._old_switch: float | None = None
+        self._last_status = ""
+
+    # --- lifecycle --------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Bind the sockets, start the simulated robot (if any) and every task."""
+        self.pub = Publisher(self.cfg.net.pub_endpoint, context=self._ctx)
+        try:
+            self.cmd = CommandServer(
+                self.cfg.net.cmd_endpoint,
+                self.commands.handle,
+                limits=CommandLimits.from_config(self.cfg),
+                context=self._ctx,
+            )
+        except Exception:
+            self.pub.close()
+            raise
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        if self.sim is not None:
+            await self.sim.start()
+        self.vision.check_model()  # sets vision health; raises ModelError only if required
+        sup = self.supervisor
+        sup.start("mcu", self.mcu.run)
+        sup.start("imu", self.imu.run)
+        sup.start("vision", self.vision.run)
+        sup.start("control", self.motion.run)
+        sup.start("pose", self._pose_task, component="publisher")
+        sup.start("health", self._health_task, component="daemon")
+        sup.start("commands", self._command_task, component="commands")
+        self.health.component("daemon").ok()
+        self.ready.set()
+        self.notifier.ready(self.health.status_line())
+        log.info(
+            "robotd serving",
+            extra={"fields": {"pub": self.pub.endpoint, "cmd": self.cmd.endpoint}},
+        )
+
+    def request_stop(self, reason: str = "requested") -> None:
+        """Ask :meth:`run` to stop (callable from signal handlers; idempotent)."""
+        if not self._stop.is_set():
+            self.stop_reason = reason
+            self.motion.stop_now("shutdown: " + reason)  # motors first, before any await
+            self._stop.set()
+
+    async def run(self, *, duration_s: float | None = None, signals: bool = True) -> None:
+        """Start, serve until stopped (or ``duration_s``), stop. Installs SIGTERM/SIGINT."""
+        loop = asyncio.get_running_loop()
+        installed: list[signal.Signals] = []
+        if signals:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.add_signal_handler(sig, self.request_stop, signal.Signals(sig).name)
+                    installed.append(sig)
+        try:
+            await self.start()
+            if duration_s is None:
+                await self._stop.wait()
+            else:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), duration_s)
+        finally:
+            await self.stop()
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+
+    async def stop(self) -> None:
+        """Stop the motors, then the tasks, the robot link, the sockets (idempotent)."""
+        self.motion.stop_now("shutdown")
+        self.notifier.stopping()
+        with contextlib.suppress(Exception):
+            await self.mcu.send_stop()  # one explicit zero command before the link closes
+        await self.supervisor.stop()
+        await self.vision.close()
+        await self.mcu.close()
+        await asyncio.to_thread(self.imu.close)
+        if self.sim is not None:
+            await self.sim.close()
+        if self.cmd is not None:
+            self.cmd.close()
+        if self.pub is not None:
+            self.pub.close()
+        if self._own_ctx:
+            self._ctx.destroy(linger=0)
+        if self._old_switch is not None:
+            sys.setswitchinterval(self._old_switch)
+            self._old_switch = None
+        self.notifier.close()
+        log.info("robotd stopped", extra={"fields": {"reason": self.stop_reason or "stop"}})
+
+    # --- heading ----------------------------------------------------------------------
+
+    def heading_offset_for(self, theta: float) -> None:
+        """Make the gyro heading (eq. 7) read ``theta`` now, leaving the filter alone."""
+        self.imu.set_heading(theta)
+
+    def set_heading(self, theta: float = math.pi / 2) -> float:
+        """The paper's button: the robot stands along ``theta`` (default +y_f) now.
+
+        Sets θ_o of eq. 7 and tells the filter the heading with a tight variance and no
+        position information. If the filter's gate refuses that (it was confident of a
+        very different heading), the operator's word wins: the pose is reset at the
+        current position with the new heading. Returns the heading set (rad).
+        """
+        now = time.monotonic_ns()
+        self.heading_offset_for(theta)
+        est = self.ekf.estimate(max(now, self.ekf.t_ns or 0))
+        cov = np.diag([HEADING_ONLY_XY_VAR_M2, HEADING_ONLY_XY_VAR_M2, HEADING_BUTTON_VAR_RAD2])
+        if not self.ekf.update_pose(now, est.x, est.y, theta, cov, "heading_button"):
+            log.warning("heading button: filter disagreed; resetting the pose with the new heading")
+            self.ekf.set_pose(now, est.x, est.y, theta)
+        return theta
+
+    def _on_task_failure(self, name: str, err: BaseException) -> None:
+        self.motion.stop_now(f"task {name} failed: {err}")
+        self.notifier.status(self.health.status_line())
+
+    # --- publishing -------------------------------------------------------------------
+
+    def publish_pose(self, est: PoseEstimate | None = None) -> dict[str, Any]:
+        """Publish the current estimate now (also called right after a vision update)."""
+        est = est or self.ekf.estimate(max(time.monotonic_ns(), self.ekf.t_ns or 0))
+        cov = [float(c) for c in est.cov3.reshape(-1)]
+        msg = pose_message(
+            robot=self.cfg.robot.name,
+            seq=self.pose_seq,
+            t=time.time(),
+            x=est.x,
+            y=est.y,
+            theta=est.theta,
+            vx=est.vx,
+            vy=est.vy,
+            omega=est.omega,
+            cov=cov if all(math.isfinite(c) for c in cov) else [0.0] * 9,
+            source=est.source,
+            cell=self.last_cell[0] if self.last_cell else None,
+            cell_p=self.last_cell[1] if self.last_cell else None,
+        )
+        self.pose_seq += 1
+        if self.pub is not None:
+            self.pub.publish(TOPIC_POSE, msg)
+        self.health.component("publisher").tick("pose")
+        return msg
+
+    async def _pose_task(self) -> None:
+        comp = self.health.component("publisher")
+        comp.ok()
+        async for _tick in self.pose_loop:
+            self.publish_pose()
+
+    def health_message(self) -> dict[str, Any]:
+        """The health payload (messages.schema.json ``health``)."""
+        comp = self.health.component("publisher")
+        comp.latencies["pose_jitter"] = self.pose_loop.jitter
+        return {
+            "v": SCHEMA_VERSION,
+            "robot": self.cfg.robot.name,
+            "seq": self.health_seq,
+            "t": time.time(),
+            "uptime_s": (time.monotonic_ns() - self.started_ns) / 1e9,
+            "state": self.health.state(),
+            "status": self.health.status_line(),
+            "motion": self.motion.snapshot(),
+            "components": self.health.snapshot(),
+        }
+
+    def pipeline_alive(self) -> bool:
+        """The control loop and the pose publisher both ticked within PIPELINE_STALL_S."""
+        now = time.monotonic_ns()
+        limit = int(PIPELINE_STALL_S * 1e9)
+        for loop in (self.motion.loop, self.pose_loop):
+            if loop.last_tick_ns is None or now - loop.last_tick_ns > limit:
+                return False
+        return self.supervisor.alive("control") and self.supervisor.alive("pose")
+
+    async def _health_task(self) -> None:
+        period = 1.0 / self.cfg.net.health_rate_hz
+        wd = self.notifier.watchdog_interval_s
+        if wd is not None:
+            period = min(period, wd)
+        loop = RateLoop(1.0 / period)
+        next_health = 0
+        async for tick in loop:
+            # This coroutine running is the proof that the loop turns; the ticks of the
+            # control and pose loops are the proof that the pipeline does.
+            daemon_comp = self.health.component("daemon")
+            if self.pipeline_alive():
+                self.notifier.watchdog()
+                if daemon_comp.state != "ok":
+                    daemon_comp.ok()
+            else:
+                self.health.component("daemon").failed("control or pose loop stalled")
+                log.error("pipeline stalled: withholding the systemd watchdog ping")
+            if tick >= next_health:
+                next_health = tick + int(1e9 / self.cfg.net.health_rate_hz) - loop.period_ns // 2
+                if self.pub is not None:
+                    self.pub.publish(TOPIC_HEALTH, self.health_message())
+                self.health_seq += 1
+                status = self.health.status_line()
+                if status != self._last_status:
+                    self._last_status = status
+                    self.notifier.status(status)
+                    log.info("status: %s", status)
+
+    def summary(self) -> dict[str, Any]:
+        """What this run did, for `robotd sim --duration` and the benchmark."""
+        uptime = (time.monotonic_ns() - self.started_ns) / 1e9
+        est = self.ekf.estimate()
+        vision = self.health.component("vision")
+        out: dict[str, Any] = {
+            "uptime_s": uptime,
+            "state": self.health.state(),
+            "poses_published": self.pose_seq,
+            "pose_rate_hz": self.pose_seq / uptime if uptime > 0 else 0.0,
+            "cnn_results": self.vision.results,
+            "cnn_accepted": self.vision.accepted,
+            "control_jitter_p99_ms": self.motion.loop.jitter.summary()["p99"],
+            "frame_to_pose_p99_ms": vision.latencies["frame_to_pose"].summary()["p99"]
+            if "frame_to_pose" in vision.latencies
+            else None,
+            "x": est.x,
+            "y": est.y,
+            "theta": est.theta,
+            "source": est.source,
+            "status": self.health.status_line(),
+        }
+        if self.sim is not None:
+            tx, ty, tth = self.sim.pose
+            out["truth_error_m"] = math.hypot(est.x - tx, est.y - ty)
+            out["truth_heading_error_deg"] = math.degrees(math.remainder(est.theta - tth, math.tau))
+        return out
+
+    async def _command_task(self) -> None:
+        assert self.cmd is not None
+        self.health.component("commands").ok()
+        await self.cmd.serve()

@@ -1,0 +1,162 @@
+"""The simulated robot the daemon runs against in ``robotd sim`` and the HIL tests.
+
+It is the hardware side only, faithful at each interface the daemon touches:
+
+- the microcontroller: :class:`firmware_iface.sim_mcu.SimulatedMcu` speaking the real
+  protocol on a real pty (its own thread), motor model, encoders, watchdog;
+- the gyro: :class:`robotd.sim.fake_mpu6050.FakeMPU6050`, register-level, read by the real
+  driver over the "I2C bus" (``[imu] backend = "sim"``), or relayed by the simulated MCU
+  (``"mcu"``);
+- the camera: a ``sim`` frame source whose render callable draws the omni image
+  (:class:`robotd.sim.omni.OmniRenderer`) at the world's pose at capture time;
+- the world: :class:`robotd.sim.world.World` stepped by a physics thread at PHYSICS_RATE_HZ
+  with the MCU's *actual* motor speeds (wheel slip lives in the world), which also tells
+  the fake chip the true turn rate.
+
+Nothing here runs on the event loop. Fault hooks for tests: :meth:`unplug_camera` /
+:meth:`replug_camera`, ``mcu`` (SimulatedMcu's own: reset, silence, vanish), ``imu``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import threading
+import time
+from typing import Any, Final
+
+import numpy as np
+
+from robotd.config import Config
+from robotd.errors import HardwareError
+
+log = logging.getLogger(__name__)
+
+PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly between commands
+GRAVITY_M_S2: Final = 9.80665
+
+
+class CameraUnplugged(HardwareError):
+    """The simulated camera is unplugged (a test's fault injection)."""
+
+
+class SimRobot:
+    """World + simulated MCU + fake MPU6050 + rendered camera; ``start``/``close`` it."""
+
+    def __init__(self, cfg: Config, *, seed: int | None = None, render: bool = True) -> None:
+        from firmware_iface.sim_mcu import SimulatedMcu
+        from robotd.sim.fake_mpu6050 import FakeMPU6050
+        from robotd.sim.world import World
+
+        self.cfg = cfg
+        self.seed = cfg.sim.seed if seed is None else seed
+        self.world = World(cfg, self.seed)
+        self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
+        self.mcu = SimulatedMcu(
+            ticks_per_rev=cfg.drive.ticks_per_rev,
+            max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s,
+            imu=self.imu_bus if cfg.imu.backend == "mcu" else None,
+            seed=self.seed,
+        )
+        self._render_enabled = render
+        self._renderer: Any = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.camera_unplugged = False
+        self.steps = 0
+        self.frames_rendered = 0
+        self.physics_lag_max_s = 0.0
+
+    @property
+    def mcu_port(self) -> str:
+        """The pty the daemon's McuLink opens."""
+        return self.mcu.port_path
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Ground truth (x m, y m, θ rad), thread-safe."""
+        with self._lock:
+            x, y, th = self.world.pose
+        return float(x), float(y), float(th)
+
+    # --- lifecycle ----------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Start the MCU thread and the physics thread (idempotent)."""
+        if self._thread is not None:
+            return
+        if self._render_enabled:
+            from robotd.sim.omni import OmniRenderer
+
+            self._renderer = await asyncio.to_thread(OmniRenderer, self.cfg, self.seed)
+        self.mcu.start()
+        self._thread = threading.Thread(
+            target=self._physics, name="robotd-sim-physics", daemon=True
+        )
+        self._thread.start()
+
+    async def close(self) -> None:
+        """Stop the physics thread and the MCU (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 2.0)
+        await asyncio.to_thread(self.mcu.close)
+
+    # --- physics ------------------------------------------------------------------------
+
+    def _physics(self) -> None:
+        period = 1.0 / PHYSICS_RATE_HZ
+        last = time.monotonic()
+        next_t = last + period
+        z_chip = -self.cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
+        while not self._stop.is_set():
+            delay = next_t - time.monotonic()
+            if delay > 0 and self._stop.wait(delay):
+                break
+            now = time.monotonic()
+            dt = min(now - last, 0.05)  # a stalled thread must not teleport the robot
+            self.physics_lag_max_s = max(self.physics_lag_max_s, now - next_t)
+            last = now
+            next_t = max(next_t + period, now)
+            wheels = np.asarray(self.mcu.wheel_speeds_rad_s, dtype=np.float64)
+            with self._lock:
+                self.world.step(dt, wheels)
+                _vx, _vy, omega = self.world.velocity
+            self.imu_bus.set_motion(
+                gyro_rad_s=(0.0, 0.0, z_chip * float(omega)),
+                accel_m_s2=(0.0, 0.0, GRAVITY_M_S2),
+            )
+            self.steps += 1
+
+    # --- the camera -----------------------------------------------------------------------
+
+    def render(self, t_ns: int) -> np.ndarray:
+        """The omni image at the world's pose now (called by the camera's grab thread)."""
+        if self.camera_unplugged:
+            raise CameraUnplugged("simulated camera unplugged")
+        with self._lock:
+            x, y, th = self.world.pose
+            obstacles = list(getattr(self.world, "obstacles", ()))
+            ball = getattr(self.world, "ball", None)
+        if self._renderer is None:
+            raise HardwareError("SimRobot was made with render=False or not started")
+        image: np.ndarray = self._renderer.render(x, y, th, obstacles=obstacles, ball=ball)
+        self.frames_rendered += 1
+        return image
+
+    def make_camera(self) -> Any:
+        """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""
+        from robotd.sensors import open_camera
+
+        cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
+        return open_camera(cam_cfg, render=self.render, realtime=True)
+
+    def unplug_camera(self) -> None:
+        """Make the camera stop delivering (its grab thread sees errors)."""
+        self.camera_unplugged = True
+
+    def replug_camera(self) -> None:
+        """Bring the camera back."""
+        self.camera_unplugged = False

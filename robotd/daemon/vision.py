@@ -1,0 +1,203 @@
+"""The vision task: camera frames -> CNN (in an executor) -> delayed position fix -> EKF.
+
+Per frame (the newest; the grab thread drops older ones while inference runs): take the
+filter's heading at the frame's capture time for the line mark, run
+:meth:`robotd.vision.cnn.CnnLocalizer.infer` on a dedicated one-thread executor
+(onnxruntime releases the GIL, the loop keeps turning), hand the fix to the EKF stamped
+with the *capture* time (the filter replays it into its history), publish the ``cnn``
+message and, at once, a ``pose`` (so capture -> pose latency is one inference, not one
+inference plus up to a publishing period).
+
+A missing or mismatched model is not a crash: health says ``vision: failed`` with the
+reason and what to do, the daemon runs on odometry + gyro, and the model is looked for
+again every MODEL_RETRY_S. A camera that stops delivering is ``camera: failed`` until
+frames come back (the frame source reconnects by itself).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import time
+from typing import TYPE_CHECKING, Any, Final
+
+from robotd.config import Config
+from robotd.errors import HardwareError, ModelError, SensorTimeoutError
+from robotd.net.schema import SCHEMA_VERSION, TOPIC_CNN
+
+if TYPE_CHECKING:
+    from robotd.daemon.service import Daemon
+    from robotd.sensors.camera.base import Frame, FrameSource
+    from robotd.vision.cnn import CnnLocalizer, CnnResult
+
+log = logging.getLogger(__name__)
+
+MODEL_RETRY_S: Final = 5.0
+INFER_THREAD_PREFIX: Final = "robotd-infer"
+PROB_DECIMALS: Final = 5  # 108 probabilities per frame: enough digits, a third of the bytes
+
+
+def model_problem(cfg: Config) -> str | None:
+    """Why the configured CNN model cannot be used (None when it loads and matches)."""
+    from robotd.vision.cnn import CnnLocalizer, resolve_model_path
+
+    try:
+        CnnLocalizer.from_config(cfg)
+    except ModelError as err:
+        path = resolve_model_path(cfg.vision.model)
+        if not path.is_file():
+            return (
+                f"model missing: {path}; run `robotd train` to make it "
+                "(or point [vision] model at the shipped models/robotd-cnn.onnx)"
+            )
+        return str(err)
+    return None
+
+
+def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
+    """The configured frame source; the simulated robot's camera in ``robotd sim``."""
+    if daemon.sim is not None:
+        return daemon.sim.make_camera()
+    from robotd.sensors import open_camera
+
+    if cfg.camera.backend == "sim":
+        raise HardwareError("[camera] backend = 'sim' needs the simulated robot; use `robotd sim`")
+    return open_camera(cfg.camera)
+
+
+class VisionTask:
+    """Owns the camera, the localizer and the inference executor of one daemon."""
+
+    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+        self.cfg = cfg
+        self.daemon = daemon
+        self.localizer: CnnLocalizer | None = None
+        self.problem: str | None = None
+        self.enabled = cfg.vision.method in ("cnn", "both")
+        self.camera: FrameSource | None = None
+        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
+        self.cnn_seq = 0
+        self.results = 0
+        self.accepted = 0
+        self._next_model_try = 0.0
+
+    def check_model(self) -> None:
+        """Load the model now (at start) and report on health; never raises."""
+        comp = self.daemon.health.component("vision")
+        if not self.enabled:
+            comp.ok()
+            return
+        self._load_model()
+        if self.localizer is None:
+            comp.failed(self.problem or "model not loaded")
+            log.error("vision off: %s", self.problem)
+
+    def _load_model(self) -> None:
+        from robotd.vision.cnn import CnnLocalizer
+
+        self._next_model_try = time.monotonic() + MODEL_RETRY_S
+        try:
+            self.localizer = CnnLocalizer.from_config(self.cfg)
+            self.problem = None
+        except ModelError:
+            self.localizer = None
+            self.problem = model_problem(self.cfg)
+
+    async def run(self) -> None:
+        """The ``vision`` task."""
+        if not self.enabled:
+            return
+        cam_comp = self.daemon.health.component("camera")
+        comp = self.daemon.health.component("vision")
+        if self._executor is None:
+            self._executor = concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix=INFER_THREAD_PREFIX
+            )
+        camera = make_camera(self.cfg, self.daemon)
+        self.camera = camera
+        camera.start()  # a missing /dev node raises here: the supervisor retries
+        timeout = max(2.0 * self.cfg.camera.max_frame_age_s, 2.0 / self.cfg.camera.fps)
+        try:
+            while True:
+                try:
+                    frame = await camera.next_frame(timeout_s=timeout)
+                except SensorTimeoutError as err:
+                    cam_comp.failed(str(err))
+                    cam_comp.fault("frame_timeouts")
+                    continue
+                cam_comp.ok()
+                cam_comp.tick("frames")
+                if self.localizer is None:
+                    if time.monotonic() >= self._next_model_try:
+                        await asyncio.to_thread(self._load_model)
+                        if self.localizer is not None:
+                            log.info("CNN model loaded: vision on")
+                    if self.localizer is None:
+                        comp.failed(self.problem or "model not loaded")
+                        continue
+                await self._process(frame)
+                comp.ok()
+        finally:
+            self.camera = None
+            await asyncio.to_thread(camera.close)
+
+    async def _process(self, frame: Frame) -> None:
+        assert self.localizer is not None and self._executor is not None
+        d = self.daemon
+        comp = d.health.component("vision")
+        theta_f = d.ekf.estimate(frame.t_ns).theta
+        start_ns = time.monotonic_ns()
+        loop = asyncio.get_running_loop()
+        result: CnnResult = await loop.run_in_executor(
+            self._executor, self.localizer.infer, frame.image, theta_f
+        )
+        done_ns = time.monotonic_ns()
+        self.results += 1
+        comp.tick("results")
+        comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)
+        comp.latency_ms("infer", (done_ns - start_ns) / 1e6)
+        accepted = False
+        if result.usable:
+            accepted = d.ekf.update_position(frame.t_ns, result.xy, result.cov, "cnn")
+            d.last_cell = (int(result.cell), float(result.p))
+        else:
+            comp.fault("unusable_frames")
+        self.accepted += int(accepted)
+        comp.fault("rejected_fixes", 0 if accepted or not result.usable else 1)
+        if d.pub is not None:
+            d.pub.publish(TOPIC_CNN, self._message(frame, theta_f, result, accepted, done_ns))
+        d.publish_pose()
+        pub_ns = time.monotonic_ns()
+        comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
+        comp.latency_ms("overhead", ((start_ns - frame.t_ns) + (pub_ns - done_ns)) / 1e6)
+
+    def _message(
+        self, frame: Frame, theta_f: float, r: CnnResult, accepted: bool, done_ns: int
+    ) -> dict[str, Any]:
+        now_wall, now_ns = time.time(), time.monotonic_ns()
+        msg = {
+            "v": SCHEMA_VERSION,
+            "robot": self.cfg.robot.name,
+            "seq": self.cnn_seq,
+            "t": now_wall,
+            "frame_seq": int(frame.seq),
+            "frame_t": now_wall - (now_ns - frame.t_ns) / 1e9,
+            "theta_f": float(theta_f),
+            "cell": int(r.cell),
+            "p": float(r.p),
+            "x": float(r.xy[0]),
+            "y": float(r.xy[1]),
+            "cov": [float(c) for c in r.cov.reshape(-1)],
+            "probs": [round(float(p), PROB_DECIMALS) for p in r.probs],
+            "latency_ms": (done_ns - frame.t_ns) / 1e6,
+            "accepted": bool(accepted),
+        }
+        self.cnn_seq += 1
+        return msg
+
+    async def close(self) -> None:
+        """Shut the inference executor down (the camera closes with the task)."""
+        if self._executor is not None:
+            executor, self._executor = self._executor, None
+            await asyncio.to_thread(executor.shutdown, True)
