@@ -69,6 +69,21 @@ _H_FUNCS = {
 }
 
 
+def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
+    """yᵀ S⁻¹ y; closed forms for 1 and 2 dimensions (the hot paths), NaN if S is singular."""
+    if y.size == 1:
+        return float(y[0] * y[0] / s[0, 0])
+    if y.size == 2:
+        a, b, c = float(s[0, 0]), float(s[0, 1]), float(s[1, 1])
+        det = a * c - b * b
+        y0, y1 = float(y[0]), float(y[1])
+        return (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det if det > 0 else math.nan
+    try:
+        return float(y @ np.linalg.solve(s, y))
+    except np.linalg.LinAlgError:
+        return math.nan
+
+
 _STAT_NAMES = {"odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose"}
 
 
@@ -311,7 +326,7 @@ class PoseEkf:
         y = residual(z, hx(kf.x))
         if gate is not None:
             s = h @ kf.P @ h.T + (r if r_gate is None else r_gate)
-            d2 = float(y[0] * y[0] / s[0, 0]) if y.size == 1 else float(y @ np.linalg.solve(s, y))
+            d2 = _mahalanobis2(y, s)
             if not d2 <= gate:  # also refuses NaN
                 return False, y
         kf.update(z, hjac, hx, R=r, residual=residual)
@@ -339,7 +354,9 @@ class PoseEkf:
         p = self.params
         sv = p.odo_sigma_m_s + p.odo_slip_frac * math.hypot(u, v) + slip_m_s
         sw = p.odo_sigma_rad_s + p.odo_turn_slip_frac * abs(om) + slip_m_s / self.drive.l
-        r = np.diag([sv * sv, sv * sv, sw * sw])
+        r = np.zeros((3, 3))
+        r[0, 0] = r[1, 1] = sv * sv
+        r[2, 2] = sw * sw
         self._update("odo", np.array([u, v, om]), r, m.residual_plain, None)
         return True
 
@@ -362,9 +379,11 @@ class PoseEkf:
         z, r_rep, source = ev.data
         p = self.params
         floor = p.vision_min_sigma_m**2
-        r_rep = r_rep + np.diag(np.maximum(0.0, floor - np.diag(r_rep)))
+        r_rep = r_rep.copy()
+        r_rep[0, 0] = max(r_rep[0, 0], floor)
+        r_rep[1, 1] = max(r_rep[1, 1], floor)
         d = np.sqrt(self._inflation(source, ev.t_ns))
-        r_use = r_rep * np.outer(d, d)
+        r_use = r_rep * (d[:, None] * d[None, :])
         ok, y = self._update("pos", z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep)
         if ok:
             self._vision[source] = (ev.t_ns, self._odometer.copy())
