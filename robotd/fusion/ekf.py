@@ -84,7 +84,9 @@ def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
         return math.nan
 
 
-_STAT_NAMES = {"odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose"}
+_STAT_NAMES = {
+    "odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose", "heading": "set_heading",
+}  # fmt: skip
 
 
 class PoseEkf:
@@ -120,7 +122,7 @@ class PoseEkf:
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
         # last source, and per vision source (time, distance) of its last accepted fix.
         self._odometer = np.zeros(2)  # |Δx_f|, |Δy_f| driven, per axis
-        self._heading_t_ns = -(1 << 62)
+        self._gyro_offset: float | None = None  # wrap(gyro heading − θ) at the last sample
         self._source = "init"
         self._vision: dict[str, tuple[int, FloatArray]] = {}
         self._history = History(int(params.history_s * 1e9), self._snapshot(0))
@@ -170,9 +172,13 @@ class PoseEkf:
     def update_gyro(self, t_ns: int, rate_rad_s: float, heading_rad: float | None = None) -> bool:
         """A gyro sample: turn rate dθ/dt (rad/s, CCW positive, bias included) at ``t_ns``.
 
-        ``heading_rad`` (eq. 7's θ_f from the heading estimator) is used at most every
-        ``gyro_heading_period_s``: it is the same gyro integrated, so its errors are
-        strongly correlated from sample to sample. Returns True when applied.
+        ``heading_rad`` (eq. 7's θ_f from the heading estimator) is the same gyro
+        integrated, so between button presses it carries no information the rate does
+        not; it is used (a) while the filter's own heading is less certain than
+        ``gyro_heading_sigma_deg`` (start-up), and (b) when it jumps against the filter by
+        more than ``gyro_heading_jump_deg`` between two samples — the heading-offset
+        button (θ_o changed): the filter's heading is then re-referenced to it. Returns
+        True when applied (False for a gated garbage rate or a too-old sample).
         """
         h = None if heading_rad is None else float(heading_rad)
         return self._add("gyro", t_ns, (float(rate_rad_s), h))
@@ -212,6 +218,11 @@ class PoseEkf:
     def set_pose(self, t_ns: int, x: float, y: float, theta: float) -> bool:
         """Force the pose (m, m, rad) at ``t_ns``, e.g. the robot placed on a known spot."""
         return self._add("set", t_ns, (float(x), float(y), m.wrap(theta)))
+
+    def set_heading(self, t_ns: int, theta: float) -> bool:
+        """Force the heading (rad) at ``t_ns`` and keep the position: the paper's button
+        (robot placed along +y_f: θ = π/2)."""
+        return self._add("heading", t_ns, (m.wrap(theta),))
 
     # ---------------------------------------------------------------- outputs
 
@@ -253,14 +264,14 @@ class PoseEkf:
     # ---------------------------------------------------------------- machinery
 
     def _snapshot(self, t_ns: int) -> Snapshot:
-        aux = (self._odometer.copy(), self._heading_t_ns, self._source, tuple(self._vision.items()))
+        aux = (self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()))
         return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
 
     def _restore(self, snap: Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.p.copy()
         self._t_ns = snap.t_ns
-        odo, self._heading_t_ns, self._source, vis = snap.aux
+        odo, self._gyro_offset, self._source, vis = snap.aux
         self._odometer = odo.copy()
         self._vision = dict(vis)
 
@@ -365,14 +376,25 @@ class PoseEkf:
         p = self.params
         r = np.array([[p.gyro_sigma_rad_s**2]])
         ok, _ = self._update("gyro", np.array([rate]), r, m.residual_plain, GYRO_GATE_CHI2)
-        if (
-            ok
-            and heading is not None
-            and ev.t_ns - self._heading_t_ns >= p.gyro_heading_period_s * 1e9
-        ):
-            rh = np.array([[math.radians(p.gyro_heading_sigma_deg) ** 2]])
+        if heading is None:
+            return ok
+        kf = self._kf
+        sigma = math.radians(p.gyro_heading_sigma_deg)
+        offset = m.wrap(heading - float(kf.x[m.TH]))
+        last = self._gyro_offset
+        if last is not None and abs(m.wrap(offset - last)) > math.radians(p.gyro_heading_jump_deg):
+            kf.x[m.TH] = heading
+            kf.P[m.TH, :] = 0.0
+            kf.P[:, m.TH] = 0.0
+            kf.P[m.TH, m.TH] = sigma * sigma
+            if first:
+                self.stats.heading_resets += 1
+                log.info("gyro heading re-referenced (heading button?): jump of %.1f deg",
+                         math.degrees(m.wrap(offset - last)))  # fmt: skip
+        elif kf.P[m.TH, m.TH] > sigma * sigma:
+            rh = np.array([[sigma * sigma]])
             self._update("heading", np.array([heading]), rh, m.residual_heading, None)
-            self._heading_t_ns = ev.t_ns
+        self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
         return ok
 
     def _apply_pos(self, ev: Event, first: bool) -> bool:
@@ -449,7 +471,18 @@ class PoseEkf:
         kf.P[0, 0] = kf.P[1, 1] = p.set_pose_sigma_m**2
         kf.P[2, 2] = math.radians(p.set_pose_sigma_deg) ** 2
         self._vision.clear()
+        self._gyro_offset = None  # the pose given wins over the gyro's reference
         self._source = "set_pose"
         if first:
             self._kidnap.reset()
+        return True
+
+    def _apply_heading(self, ev: Event, first: bool) -> bool:
+        (th,) = ev.data
+        kf = self._kf
+        kf.x[m.TH] = th
+        kf.P[m.TH, :] = 0.0
+        kf.P[:, m.TH] = 0.0
+        kf.P[m.TH, m.TH] = math.radians(self.params.set_pose_sigma_deg) ** 2
+        self._gyro_offset = None
         return True

@@ -50,6 +50,7 @@ class FusionStats:
     too_old: int = 0
     kidnaps: int = 0
     last_kidnap_t_ns: int | None = None
+    heading_resets: int = 0
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -71,4 +72,5 @@ class FusionStats:
             "too_old": self.too_old,
             "kidnaps": self.kidnaps,
             "last_kidnap_t_ns": self.last_kidnap_t_ns,
+            "heading_resets": self.heading_resets,
         }

@@ -135,16 +135,40 @@ def test_gyro_garbage_sample_is_gated() -> None:
     assert abs(ekf.estimate().omega) < 0.05
 
 
-def test_gyro_heading_is_used_at_most_once_per_period() -> None:
+def test_gyro_heading_initialises_an_unknown_heading() -> None:
+    ekf = PoseEkf.from_config(CFG)  # heading std 180 deg
+    ekf.update_gyro(5 * MS, 0.0, heading_rad=1.0)
+    e = ekf.estimate()
+    assert e.theta == pytest.approx(1.0, abs=0.01)
+    assert math.sqrt(e.cov3[2, 2]) == pytest.approx(
+        math.radians(CFG.fusion.gyro_heading_sigma_deg), rel=0.05
+    )
+
+
+def test_gyro_heading_adds_nothing_between_button_presses() -> None:
+    # Same gyro integrated: a heading that creeps away from the filter (its own bias)
+    # must not drag the filter along; the rate already told the filter everything.
     ekf = make(theta=0.0)
     t = 0
-    for _ in range(100):  # 0.5 s of samples all claiming 10 degrees
+    for k in range(400):
         t += 5 * MS
-        ekf.update_gyro(t, 0.0, heading_rad=math.radians(10.0))
-    once = ekf.estimate().theta
-    assert 0.0 < once < math.radians(10.0)
-    # One update with σ 3° against σ 1° moves it about a tenth of the way, not all of it.
-    assert once < math.radians(2.0)
+        ekf.update_gyro(t, 0.0, heading_rad=0.2 + 0.001 * k)
+    assert abs(ekf.estimate().theta) < 1e-3
+    assert ekf.stats.heading_resets == 0
+
+
+def test_heading_button_jump_re_references_at_once(caplog: pytest.LogCaptureFixture) -> None:
+    ekf = make(theta=0.3)
+    t = 0
+    for _ in range(20):
+        t += 5 * MS
+        ekf.update_gyro(t, 0.0, heading_rad=0.25)  # estimator and filter differ by 0.05
+    t += 5 * MS
+    ekf.update_gyro(t, 0.0, heading_rad=math.pi / 2)  # button: θ_o changed
+    assert ekf.estimate().theta == pytest.approx(math.pi / 2, abs=1e-9)
+    assert ekf.stats.heading_resets == 1
+    ekf.set_heading(t + 5 * MS, -1.0)
+    assert ekf.estimate().theta == pytest.approx(-1.0, abs=1e-9)
 
 
 def test_covariance_stays_symmetric_and_positive() -> None:
