@@ -151,7 +151,7 @@ class FusionSection:
     odo_turn_slip_frac: float = opt(0.1, min=0.0, max=1.0, doc="odometry turn noise per rad/s")
     gyro_sigma_rad_s: float = opt(0.002, min=1e-6, doc="gyro rate noise per sample")
     gyro_heading_sigma_deg: float = opt(3.0, min=0.01, doc="std of an integrated-gyro heading")
-    gyro_heading_period_s: float = opt(1.0, min=0.0, doc="use a gyro heading at most this often")
+    gyro_heading_jump_deg: float = opt(5.0, min=0.1, doc="gyro heading jump read as a new reference")
     gyro_bias_sigma_rad_s: float = opt(0.003, min=0.0, doc="initial std of the residual gyro bias")
     gyro_bias_walk_rad_s_per_sqrt_s: float = opt(1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))")
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
