@@ -1,0 +1,95 @@
+"""What the map page draws: a field preset or the report's marker room, as plain JSON.
+
+Everything is in frame F (DESIGN.md section 4), metres; the page draws x_f to the right
+and y_f up, to scale. The browser only draws what this module describes, so the field's
+markings come from :mod:`robotd.field` (one source of truth with the renderer and the CNN).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Final
+
+from robotd.field import FIELD_PRESETS, Grid, field_preset
+
+# seeds/001 section 3.1.5 and 5.2: the report's test room is 10 m x 10 m.
+ROOM_SIZE_M: Final = 10.0
+ROOM_PRESET: Final = "room"
+MAP_PRESETS: Final = (*sorted(FIELD_PRESETS), ROOM_PRESET)
+
+
+def _r(v: float) -> float:
+    # Millimetre precision is plenty for drawing and keeps the hello message small.
+    return round(float(v), 4)
+
+
+def field_map(preset: str) -> dict[str, Any]:
+    """The field ``preset`` (robotd.field) with its markings and the 108-cell grid.
+
+    Raises ValueError naming the presets for an unknown name.
+    """
+    geo = field_preset(preset)
+    grid = Grid()
+    x0, y0, x1, y1 = geo.carpet
+    return {
+        "kind": "field",
+        "name": geo.name,
+        "notes": geo.notes,
+        "bounds": [_r(min(x0, 0.0)), _r(min(y0, 0.0)), _r(x1), _r(y1)],
+        "carpet": [_r(v) for v in geo.carpet],
+        "playing_area": [_r(v) for v in geo.playing_area],
+        "line_width_m": _r(geo.line_width_m),
+        "segments": [[_r(s.x0), _r(s.y0), _r(s.x1), _r(s.y1)] for s in geo.segments],
+        "arcs": [[_r(a.cx), _r(a.cy), _r(a.radius), _r(a.start), _r(a.end)] for a in geo.arcs],
+        "points": [[_r(x), _r(y)] for x, y in geo.penalty_marks],
+        "goal_posts": [[_r(x), _r(y)] for x, y in geo.goal_posts],
+        "goal_width_m": _r(geo.goal_width_m),
+        "goal_depth_m": _r(geo.goal_depth_m),
+        "grid": {"cols": grid.cols, "rows": grid.rows, "cell_m": grid.cell_m},
+        "markers": [],
+    }
+
+
+def room_map(markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The report's 10 m x 10 m room; ``markers`` are ``{"id", "x", "y", "z"}`` dicts (m).
+
+    Markers outside the room are kept (a survey can be wrong) but the page draws them
+    where they are, so the mistake is visible. Raises ValueError for a marker without a
+    finite x and y.
+    """
+    out = []
+    for m in markers or []:
+        try:
+            x, y = float(m["x"]), float(m["y"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"marker {m!r} needs numeric 'x' and 'y' (m)") from err
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"marker {m!r} has a non-finite position")
+        out.append({"id": m.get("id"), "x": _r(x), "y": _r(y), "z": _r(float(m.get("z", 0.0)))})
+    s = ROOM_SIZE_M
+    return {
+        "kind": "room",
+        "name": ROOM_PRESET,
+        "notes": "the report's 10 x 10 m test room (seeds/001)",
+        "bounds": [0.0, 0.0, s, s],
+        "carpet": [0.0, 0.0, s, s],
+        "playing_area": [0.0, 0.0, s, s],
+        "line_width_m": 0.1,
+        "segments": [[0.0, 0.0, s, 0.0], [s, 0.0, s, s], [s, s, 0.0, s], [0.0, s, 0.0, 0.0]],
+        "arcs": [],
+        "points": [],
+        "goal_posts": [],
+        "goal_width_m": 0.0,
+        "goal_depth_m": 0.0,
+        "grid": None,
+        "markers": out,
+    }
+
+
+def map_for(preset: str, markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """``room_map`` for ``"room"``, else ``field_map(preset)``; ValueError for an unknown name."""
+    if preset == ROOM_PRESET:
+        return room_map(markers)
+    if preset not in FIELD_PRESETS:
+        raise ValueError(f"unknown map {preset!r}; choose one of {list(MAP_PRESETS)}")
+    return field_map(preset)

@@ -1,0 +1,161 @@
+"""Check the daemon's messages (DESIGN.md section 6) before the page draws them.
+
+The monitor trusts nothing it receives over the network: a message that breaks the
+contract is refused with a message naming the field, counted, and shown to the operator
+(never dropped in silence, never drawn half-right).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from typing import Any, Final
+
+from robotd.errors import ConfigError, RobotdError
+
+SCHEMA_VERSION: Final = 1
+POSE_TOPIC: Final = b"pose"
+HEALTH_TOPIC: Final = b"health"
+# The commands the page may send (DESIGN.md section 6); anything else is refused here,
+# before it reaches a robot.
+ALLOWED_COMMANDS: Final = frozenset(
+    {"status", "start", "stop", "goto", "velocity", "set_heading_offset", "set_pose", "set_rate"}
+)
+
+_POSE_FLOATS: Final = ("t", "x", "y", "theta", "vx", "vy", "omega")
+_ENDPOINT_RE: Final = re.compile(r"^tcp://(?P<host>\[[0-9a-fA-F:.]+\]|[^:/\s]+):(?P<port>\d+)$")
+
+
+class BadMessageError(RobotdError):
+    """A pose, health or reply message does not follow the contract (DESIGN.md section 6)."""
+
+
+def _number(msg: dict[str, Any], key: str, *, nullable: bool = False) -> float | None:
+    value = msg.get(key)
+    if value is None and nullable and key in msg:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise BadMessageError(f"field {key!r} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise BadMessageError(f"field {key!r} must be finite, got {value!r}")
+    return float(value)
+
+
+def _header(msg: Any, topic: str) -> dict[str, Any]:
+    if not isinstance(msg, dict):
+        raise BadMessageError(f"{topic} payload must be a JSON object, got {type(msg).__name__}")
+    if msg.get("v") != SCHEMA_VERSION:
+        raise BadMessageError(
+            f"{topic} message has schema version v={msg.get('v')!r}; this monitor reads "
+            f"v={SCHEMA_VERSION} (update robotd on the base station or the robot)"
+        )
+    if not isinstance(msg.get("robot"), str) or not msg["robot"]:
+        raise BadMessageError(f"{topic} message needs a non-empty string 'robot'")
+    return msg
+
+
+def decode_json(payload: bytes, what: str) -> Any:
+    """The JSON value in a UTF-8 ``payload``; BadMessageError naming ``what`` otherwise."""
+    try:
+        return json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise BadMessageError(f"{what} is not UTF-8 JSON: {err}") from err
+
+
+def check_pose(msg: Any) -> dict[str, Any]:
+    """Validate a ``pose`` message and return it; BadMessageError names the first bad field.
+
+    Units: x, y in m (frame F), theta in rad, vx, vy in m/s, omega in rad/s, t in unix s,
+    cov the 3x3 covariance of (x, y, theta) row-major (m², m·rad, rad²).
+    """
+    msg = _header(msg, "pose")
+    seq = msg.get("seq")
+    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+        raise BadMessageError(f"field 'seq' must be a non-negative integer, got {seq!r}")
+    for key in _POSE_FLOATS:
+        _number(msg, key)
+    cov = msg.get("cov")
+    if not isinstance(cov, list) or len(cov) != 9:
+        raise BadMessageError(f"field 'cov' must be a list of 9 numbers, got {cov!r}")
+    for i, c in enumerate(cov):
+        if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
+            raise BadMessageError(f"cov[{i}] must be a finite number, got {c!r}")
+    if not isinstance(msg.get("source"), str):
+        raise BadMessageError(f"field 'source' must be a string, got {msg.get('source')!r}")
+    cell = msg.get("cell")
+    if cell is not None and (isinstance(cell, bool) or not isinstance(cell, int)):
+        raise BadMessageError(f"field 'cell' must be an integer or null, got {cell!r}")
+    if "cell_p" in msg:
+        _number(msg, "cell_p", nullable=True)
+    return msg
+
+
+def check_health(msg: Any) -> dict[str, Any]:
+    """Validate a ``health`` message's header (v, robot); return it with NaN/inf as null.
+
+    The body (each component's state, rates, latencies, faults) is the daemon's to
+    extend; the page shows whatever components it finds.
+    """
+    return _finite_or_null(_header(msg, "health"))
+
+
+def _finite_or_null(value: Any) -> Any:
+    # Python's json reads NaN and Infinity; the browser's JSON.parse does not.
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def check_reply(reply: Any) -> dict[str, Any]:
+    """A command reply must be ``{"ok": true, ...}`` or ``{"ok": false, "error": str}``."""
+    if not isinstance(reply, dict) or not isinstance(reply.get("ok"), bool):
+        raise BadMessageError(f"reply must be a JSON object with a boolean 'ok', got {reply!r}")
+    if not reply["ok"] and not isinstance(reply.get("error"), str):
+        raise BadMessageError(f"an error reply must carry a string 'error', got {reply!r}")
+    return dict(_finite_or_null(reply))
+
+
+def check_command(cmd: Any) -> dict[str, Any]:
+    """A command the page asks for: ``{"cmd": name, ...}`` with a name the contract knows.
+
+    Raises BadMessageError naming the allowed commands. Field checks (types, ranges) are
+    the daemon's: it answers each bad one with an error reply that the page shows.
+    """
+    if not isinstance(cmd, dict) or not isinstance(cmd.get("cmd"), str):
+        raise BadMessageError(f"a command must be a JSON object with a string 'cmd', got {cmd!r}")
+    if cmd["cmd"] not in ALLOWED_COMMANDS:
+        raise BadMessageError(
+            f"unknown command {cmd['cmd']!r}; the monitor sends {sorted(ALLOWED_COMMANDS)}"
+        )
+    return cmd
+
+
+def check_connect_endpoint(endpoint: str) -> tuple[str, int]:
+    """``(host, port)`` of a ``tcp://HOST:PORT`` endpoint to connect to; ConfigError otherwise."""
+    m = _ENDPOINT_RE.match(endpoint.strip())
+    if not m:
+        raise ConfigError(
+            f"endpoint {endpoint!r} must look like tcp://HOST:PORT (e.g. tcp://robot1.local:5556)"
+        )
+    host, port = m["host"], int(m["port"])
+    if host == "*":
+        raise ConfigError(
+            f"endpoint {endpoint!r}: '*' is a bind address; connect to the robot's host name or IP"
+        )
+    if not 0 < port < 65535:
+        raise ConfigError(f"endpoint {endpoint!r}: port {port} is outside 1..65534")
+    return host, port
+
+
+def derive_command_endpoint(pub_endpoint: str) -> str:
+    """The command socket beside a pose stream: same host, port + 1 (the defaults 5556 -> 5557).
+
+    Raises ConfigError for an endpoint that is not ``tcp://HOST:PORT``.
+    """
+    host, port = check_connect_endpoint(pub_endpoint)
+    return f"tcp://{host}:{port + 1}"
