@@ -10,6 +10,7 @@ the reference the geometry tests use.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -89,6 +90,18 @@ def _outside_carpet_point(
     return wx0 + 0.2, wy0 + 0.2  # the walls hug the carpet: a corner is still outside
 
 
+@functools.lru_cache(maxsize=4)
+def _line_cover(fg: FieldGeometry, res: float) -> np.ndarray:
+    """Line coverage (0-1) of the carpet's texels; the same for every variant, so cached."""
+    cx0, cy0, cx1, cy1 = fg.carpet
+    gx = (cx0 + np.arange(math.floor((cx1 - cx0) / res + 1e-9) + 1) * res)[None, :]
+    gy = (cy0 + np.arange(math.floor((cy1 - cy0) / res + 1e-9) + 1) * res)[:, None]
+    dist = fg.distance_to_lines(*np.broadcast_arrays(gx, gy))
+    cover = np.clip((fg.line_width_m / 2.0 - dist) / res + 0.5, 0.0, 1.0).astype(np.float32)
+    cover.flags.writeable = False
+    return cover
+
+
 def _draw_floor(
     fg: FieldGeometry,
     walls: tuple[float, float, float, float],
@@ -131,10 +144,14 @@ def _draw_floor(
         grain = 1.0 + _smooth_noise(rng, (ny, nx), 40, 0.06)
         tex[carpet] *= grain[carpet][:, None]
 
-    # White markings, anti-aliased: coverage of each texel by the line's width.
-    dist = fg.distance_to_lines(np.broadcast_to(gx, (ny, nx)), np.broadcast_to(gy, (ny, nx)))
-    cover = np.clip((fg.line_width_m / 2.0 - dist) / res + 0.5, 0.0, 1.0).astype(np.float32)
-    cover *= carpet
+    # White markings, anti-aliased: coverage of each texel by the line's width. The walls
+    # sit a whole number of texels from the carpet, so the carpet's coverage map fits in.
+    cover = np.zeros((ny, nx), np.float32)
+    carpet_cover = _line_cover(fg, res)
+    i0, j0 = round((cx0 - wx0) / res), round((cy0 - wy0) / res)
+    cover[j0 : j0 + carpet_cover.shape[0], i0 : i0 + carpet_cover.shape[1]] = carpet_cover[
+        : ny - j0, : nx - i0
+    ]
     if rng is not None:
         cover *= np.clip(1.0 + _smooth_noise(rng, (ny, nx), 25, 0.08), 0.7, 1.0)  # worn paint
     tex = tex * (1.0 - cover[..., None]) + np.asarray(white, np.float32) * cover[..., None]
@@ -172,10 +189,11 @@ def _draw_walls(
     lx, ly = wx1 - wx0, wy1 - wy0
     ns = math.ceil(2.0 * (lx + ly) / WALL_RES_S_M) + 2
     nz = math.ceil(height_m / WALL_RES_Z_M) + 2
-    tex = np.empty((nz, ns, 3), dtype=np.float32)
+    tex = np.zeros((nz, ns, 3), dtype=np.float32)
     starts = np.array([0.0, lx, lx + ly, 2 * lx + ly, 2 * (lx + ly)]) / WALL_RES_S_M
     for side in range(4):
-        a, b = int(starts[side]), int(starts[side + 1]) + 1
+        a = int(starts[side])
+        b = ns if side == 3 else int(starts[side + 1]) + 1  # the last wall runs to the end
         if rng is None:
             tex[:, a:b] = (200, 200, 196)
         else:
@@ -249,6 +267,7 @@ def build_variant(
         margins = (1.5, 1.5, 1.5, 1.5)
     else:
         margins = tuple(float(m) for m in rng.uniform(0.4, 3.0, 4))  # type: ignore[assignment]
+    margins = tuple(round(m / res_m) * res_m for m in margins)  # type: ignore[assignment]
     walls = (cx0 - margins[0], cy0 - margins[1], cx1 + margins[2], cy1 + margins[3])
     floor0 = _draw_floor(fg, walls, res_m, rng)
     levels = [floor0]

@@ -153,3 +153,18 @@ def test_randomized_frames_vary_surroundings_but_keep_the_carpet(renderer):
         hsv = cv2.cvtColor(f, cv2.COLOR_BGR2HSV)
         green = cv2.inRange(hsv, (35, 60, 40), (85, 255, 255))
         assert green[180 - 60 : 180 + 60, 320 - 60 : 320 + 60].mean() > 0.5 * 255
+
+
+def test_two_renderers_with_one_seed_draw_identical_sequences(cfg):
+    """No stale buffer or uninitialised texel may leak into a frame (datasets must resume)."""
+    a, b = OmniRenderer(cfg, seed=4), OmniRenderer(cfg, seed=4)
+    rng = np.random.default_rng(0)
+    poses = rng.uniform((0, 0, -3), (6.75, 9, 3), (30, 3))
+    for x, y, th in poses:
+        fa = a.render(
+            x, y, th, obstacles=[(3, 4, 0.25)], ball=(2, 2), rng=np.random.default_rng(int(x * 1e3))
+        )
+        fb = b.render(
+            x, y, th, obstacles=[(3, 4, 0.25)], ball=(2, 2), rng=np.random.default_rng(int(x * 1e3))
+        )
+        assert np.array_equal(fa, fb)
