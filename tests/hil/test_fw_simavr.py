@@ -1,0 +1,131 @@
+"""Hardware in the loop: the C firmware in simavr (ATmega2560, 16 MHz, real time), UART0
+on a pty, driven by the Python McuLink. Skips, naming the Debian packages, without tools."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import pytest
+
+from firmware_iface import messages as m
+from firmware_iface import simavr
+from firmware_iface.link import McuLink
+
+MISSING = simavr.missing_packages("firmware", "harness")
+pytestmark = pytest.mark.skipif(
+    bool(MISSING), reason=f"simavr HIL needs Debian packages: apt-get install {' '.join(MISSING)}"
+)
+LINK_KW = {"heartbeat_period_s": 0.05, "handshake_timeout_s": 0.3, "backoff_min_s": 0.05}
+TICKS_PER_REV = 2048
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    return simavr.build(tmp_path_factory.mktemp("fw"), "firmware", "harness")
+
+
+@pytest.fixture
+def avr(built):
+    with simavr.SimavrMcu(built.harness, built.sim_elf) as mcu:
+        yield mcu
+
+
+def _speeds(a: m.Odometry, b: m.Odometry) -> list[float]:
+    dt = (b.mcu_time_us - a.mcu_time_us) / 1e6
+    return [
+        (tb - ta) / TICKS_PER_REV * 2 * math.pi / dt
+        for ta, tb in zip(a.ticks, b.ticks, strict=True)
+    ]
+
+
+async def _odometry_for(link: McuLink, duration_s: float, cmd=None) -> list[m.Odometry]:
+    out: list[m.Odometry] = []
+    end = time.monotonic() + duration_s
+    while time.monotonic() < end:
+        if cmd is not None:
+            await link.send(m.WheelSpeeds(wheel_rad_s=cmd))
+        out += [x for x in link.drain() if isinstance(x, m.Odometry)]
+        await asyncio.sleep(0.01)
+    return out
+
+
+async def test_handshake_identity_and_config(avr):
+    async with McuLink(avr.port_path, config=m.SetConfig(status_period_ms=50), **LINK_KW) as link:
+        ident = await link.wait_connected(3.0)
+        assert ident.board == m.Board.SIMAVR and (ident.fw_major, ident.fw_minor) == (1, 0)
+        assert ident.ticks_per_rev == TICKS_PER_REV and ident.watchdog_timeout_ms == 200
+        assert not ident.capabilities & m.Capability.IMU  # no MPU6050 on simavr's TWI bus
+        assert link.applied_config == m.ConfigAck(**vars(m.SetConfig(status_period_ms=50)))
+        await asyncio.sleep(0.3)
+        statuses = [x for x in link.drain() if isinstance(x, m.Status)]
+        assert len(statuses) >= 4  # 20 Hz now
+        assert statuses[-1].battery_mv == pytest.approx(16000, abs=50)
+        assert statuses[-1].faults == 0
+        assert link.stats.rtt_ms_min < 20
+
+
+async def test_wheels_stop_within_the_timeout_when_the_host_goes_silent(avr):
+    cmd = (10.0, -10.0, 20.0, 0.0)
+    async with McuLink(avr.port_path, **LINK_KW) as link:
+        await link.wait_connected(3.0)
+        odo = await _odometry_for(link, 0.6, cmd)  # commands at ~100 Hz
+        running = _speeds(odo[-11], odo[-1])  # the last 100 ms of MCU time
+        assert running == pytest.approx(cmd, rel=0.03, abs=0.2)
+        # The host goes silent (it keeps reading, but sends no more WHEEL_SPEEDS).
+        t_silent_us = odo[-1].mcu_time_us
+        trip = None
+        after: list[m.Odometry] = []
+        end = time.monotonic() + 0.8
+        while time.monotonic() < end:
+            for x in link.drain():
+                if isinstance(x, m.Status) and x.watchdog_tripped and trip is None:
+                    trip = x
+                elif isinstance(x, m.Odometry):
+                    after.append(x)
+            await asyncio.sleep(0.01)
+        assert trip is not None, "no STATUS with WATCHDOG_TRIPPED"
+        assert trip.watchdog_trips == 1 and 200 <= trip.cmd_age_ms <= 215
+        assert (trip.mcu_time_us - t_silent_us) / 1e3 <= 215  # ms of MCU time
+        # Motor set-points are zero from the trip on; the plant decays with τ = 50 ms, so
+        # 250 ms after the trip the wheels are below 1 % of the command.
+        late = [o for o in after if o.mcu_time_us >= trip.mcu_time_us + 250_000]
+        assert len(late) >= 11
+        stopped = _speeds(late[0], late[10])
+        assert max(abs(s) for s in stopped) < 0.01 * 20.0
+        assert late[-1].ticks == pytest.approx(late[-2].ticks, abs=2)
+        # A new command clears the trip and the wheels turn again.
+        odo = await _odometry_for(link, 0.4, cmd)
+        assert _speeds(odo[-11], odo[-1]) == pytest.approx(cmd, rel=0.03, abs=0.2)
+
+
+async def test_button_ball_and_battery_inputs(avr):
+    async with McuLink(avr.port_path, **LINK_KW) as link:
+        await link.wait_connected(3.0)
+        avr.press_heading_button(True)
+        avr.set_ball_mv(4000)
+        avr.set_battery_mv(12800)
+        await asyncio.sleep(0.15)
+        avr.press_heading_button(False)
+        await asyncio.sleep(0.3)
+        got = link.drain()
+        buttons = [x for x in got if isinstance(x, m.Buttons)]
+        assert any(b.state == m.Button.HEADING_OFFSET for b in buttons)
+        assert buttons[-1].heading_presses == 1 and buttons[-1].state == 0
+        ball = [x for x in got if isinstance(x, m.Ball)][-1]
+        assert ball.present == 1 and ball.raw == pytest.approx(4000 * 1023 / 5000, abs=2)
+        status = [x for x in got if isinstance(x, m.Status)][-1]
+        assert status.faults & m.Fault.BATTERY_LOW
+        assert status.battery_mv == pytest.approx(12800, abs=50)
+
+
+async def test_malformed_host_frames_are_counted_by_the_firmware(avr):
+    async with McuLink(avr.port_path, **LINK_KW) as link:
+        await link.wait_connected(3.0)
+        assert link._transport is not None
+        link._transport.write(b"\x05\x01\x02\x03\x04\x00" + bytes.fromhex("09010203") + b"\x00")
+        await asyncio.sleep(0.3)
+        status = [x for x in link.drain() if isinstance(x, m.Status)][-1]
+        assert status.rx_errors == 2
+        assert link.connected
