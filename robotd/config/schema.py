@@ -68,6 +68,7 @@ class ImuSection:
     dlpf_cfg: int = opt(3, min=0, max=6, doc="CONFIG register DLPF_CFG (3 = 44 Hz gyro)")
     z_sign: int = opt(-1, choices=(-1, 1), doc="sign from chip z to the paper's clockwise θ_sz")
     bias_calibration_s: float = opt(const.IMU_BIAS_CALIBRATION_S, min=0.0, max=30.0)
+    read_mode: str = opt("fifo", choices=("fifo", "data_ready"), doc="FIFO, or poll DATA_RDY")
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,8 @@ class CameraSection:
     fps: float = opt(const.CAMERA_FPS, min=1.0, max=240.0)
     fourcc: str = opt("MJPG", doc="four-character pixel format asked of V4L2")
     max_frame_age_s: float = opt(const.CAMERA_FRAME_MAX_AGE_S, min=0.01)
+    file_speed: float = opt(1.0, min=0.0, doc="backend=file: x recorded rate; 0 = as fast as read")
+    file_loop: bool = opt(False, doc="backend=file: start again at the end")
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import collections
 import errno
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -142,7 +143,7 @@ class FakeMPU6050:
         self.transactions = 0
         self.samples_generated = 0
         self.errors_raised = 0
-        self._inject: list[int] = []
+        self._inject: list[tuple[int, int | None]] = []  # (errno, only at this register)
         self._error_rate = 0.0
         self._error_errno = errno.EREMOTEIO
         self._vanished = False
@@ -174,10 +175,12 @@ class FakeMPU6050:
             self._advance()
             self.temperature_c = celsius
 
-    def inject_errors(self, count: int, err: int = errno.EREMOTEIO) -> None:
-        """The next ``count`` bus transactions fail with ``OSError(err)`` (a burst of NACKs)."""
+    def inject_errors(
+        self, count: int, err: int = errno.EREMOTEIO, *, register: int | None = None
+    ) -> None:
+        """The next ``count`` transactions (touching ``register``, if given) fail with ``err``."""
         with self._lock:
-            self._inject.extend([err] * count)
+            self._inject.extend([(err, register)] * count)
 
     def set_error_rate(self, probability: float, err: int = errno.EREMOTEIO) -> None:
         """Each transaction fails with this probability (motor noise on the bus)."""
@@ -254,7 +257,7 @@ class FakeMPU6050:
     def read_byte_data(self, i2c_addr: int, register: int, force: bool | None = None) -> int:
         """One register (SMBus read byte data)."""
         with self._lock:
-            self._begin(i2c_addr)
+            self._begin(i2c_addr, register)
             self.register_reads.append((register, 1))
             return self._read(register)
 
@@ -263,7 +266,7 @@ class FakeMPU6050:
     ) -> None:
         """One register (SMBus write byte data)."""
         with self._lock:
-            self._begin(i2c_addr)
+            self._begin(i2c_addr, register)
             self._write(register, value & 0xFF)
 
     def read_i2c_block_data(
@@ -273,7 +276,7 @@ class FakeMPU6050:
         if length > 32:
             raise ValueError("Desired block length over 32 bytes")  # as smbus2
         with self._lock:
-            self._begin(i2c_addr)
+            self._begin(i2c_addr, register)
             self.register_reads.append((register, length))
             out = []
             reg = register
@@ -290,7 +293,7 @@ class FakeMPU6050:
         if len(data) > 32:
             raise ValueError("Data length cannot exceed 32 bytes")
         with self._lock:
-            self._begin(i2c_addr)
+            self._begin(i2c_addr, register)
             for i, value in enumerate(data):
                 self._write(register if register == FIFO_R_W else register + i, value & 0xFF)
 
@@ -314,19 +317,19 @@ class FakeMPU6050:
         self._next_sample_ns: int | None = None
         self._reset_until_ns = 0
 
-    def _begin(self, addr: int) -> None:
+    def _begin(self, addr: int, register: int) -> None:
         self.transactions += 1
         now = self._clock()
         fail = None
         if self._vanished or addr != self.address or now < self._reset_until_ns:
             fail = errno.EREMOTEIO  # nobody acknowledges the address
-        elif self._inject:
-            fail = self._inject.pop(0)
+        elif self._inject and self._inject[0][1] in (None, register):
+            fail = self._inject.pop(0)[0]
         elif self._error_rate and self._err_rng.random() < self._error_rate:
             fail = self._error_errno
         if fail is not None:
             self.errors_raised += 1
-            raise OSError(fail, f"[Errno {fail}] {errno.errorcode.get(fail, '?')} (fake MPU6050)")
+            raise OSError(fail, f"{os.strerror(fail)} (fake MPU6050)")
         self._advance()
 
     def _read(self, reg: int, in_burst: bool = False) -> int:
