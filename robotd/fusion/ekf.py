@@ -35,6 +35,7 @@ from robotd.fusion import model as m
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector
 from robotd.fusion.types import FloatArray, FusionStats, PoseEstimate
+from robotd.fusion.vision import CellFixer
 from robotd.kinematics import OmniDrive
 
 log = logging.getLogger(__name__)
@@ -125,6 +126,7 @@ class PoseEkf:
         self._gyro_offset: float | None = None  # wrap(gyro heading − θ) at the last sample
         self._source = "init"
         self._vision: dict[str, tuple[int, FloatArray]] = {}
+        self._fixer = CellFixer()
         self._history = History(int(params.history_s * 1e9), self._snapshot(0))
         self._kidnap = KidnapDetector(
             window_s=params.kidnap_window_s,
@@ -200,6 +202,20 @@ class PoseEkf:
                 f"position fix needs finite xy (2,) and cov2 (2, 2); got {xy!r}, {cov2!r}"
             )
         return self._add("pos", t_ns, (z, 0.5 * (r + r.T), source))
+
+    def update_cnn(self, t_ns: int, probs: Any, source: str = "cnn") -> bool:
+        """A CNN result (class probabilities over the grid) for a frame captured at ``t_ns``.
+
+        Fuses the local mode with its local covariance (:mod:`robotd.fusion.vision`);
+        a result whose 3 x 3 neighbourhood holds less than ``vision_min_p_local`` of the
+        probability is not used (counted as rejected). Returns True when accepted.
+        """
+        fix = self._fixer(probs)
+        if fix.p_local < self.params.vision_min_p_local:
+            self.stats.count(source, False)
+            self.stats.unsure += 1
+            return False
+        return self.update_position(t_ns, fix.xy, fix.cov, source)
 
     def update_pose(
         self, t_ns: int, x: float, y: float, theta: float, cov3: Any, source: str = "markers"

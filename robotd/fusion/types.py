@@ -51,6 +51,7 @@ class FusionStats:
     kidnaps: int = 0
     last_kidnap_t_ns: int | None = None
     heading_resets: int = 0
+    unsure: int = 0  # CNN results refused for too little local probability
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -73,4 +74,5 @@ class FusionStats:
             "kidnaps": self.kidnaps,
             "last_kidnap_t_ns": self.last_kidnap_t_ns,
             "heading_resets": self.heading_resets,
+            "unsure": self.unsure,
         }
