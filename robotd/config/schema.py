@@ -157,6 +157,7 @@ class FusionSection:
     gyro_heading_jump_deg: float = opt(5.0, min=0.1, doc="gyro heading jump read as a new reference")
     gyro_bias_sigma_rad_s: float = opt(0.003, min=0.0, doc="initial std of the residual gyro bias")
     gyro_bias_walk_rad_s_per_sqrt_s: float = opt(1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))")
+    vision_min_p_local: float = opt(0.3, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used")
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(0.75, min=0.0, doc="travel over which CNN errors decorrelate")
     vision_decorrelation_s: float = opt(2.0, min=0.01, doc="time over which CNN errors decorrelate at rest")
