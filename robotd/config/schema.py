@@ -214,6 +214,9 @@ class SimSection:
     misalign_max_px: float = opt(3.0, min=0.0, max=20.0, doc="random mirror-centre jitter")
     noise_sigma_max: float = opt(6.0, min=0.0, max=50.0, doc="largest sensor noise std, grey levels")
     people_max: int = opt(6, min=0, max=30, doc="people standing around the field, at most")
+    slip_frac: float = opt(0.03, min=0.0, max=0.5, doc="body slower than the wheels by this share")
+    traction_accel_m_s2: float = opt(6.0, min=0.1, max=50.0, doc="harder and the wheels spin")
+    slip_noise: float = opt(0.02, min=0.0, max=0.5, doc="random slip, share of the speed")
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from robotd.errors import ConfigError
 from robotd.field import field_preset
 from robotd.sim.omni_paint import (
     Cylinder,
+    Lighting,
     NoiseBank,
     Uint8Array,
     lighting_lut,
@@ -229,6 +230,8 @@ class OmniRenderer:
         ball: tuple[float, float] | None = None,
         rng: np.random.Generator | None = None,
         randomize: bool = True,
+        variant: int | None = None,
+        lighting: Lighting | None = None,
     ) -> Uint8Array:
         """The omni frame (uint8 BGR, height x width x 3) for the robot at (x, y) m, heading θ rad.
 
@@ -236,10 +239,17 @@ class OmniRenderer:
         ``randomize``: draw a scene variant, people, lighting, blur, noise and centre
         jitter from ``rng`` (default: the renderer's own, seeded by ``seed``); False gives
         the plain, noise-free reference frame (only the given obstacles and ball).
+        ``variant``: use this scene variant (0 = plain) instead of a random one;
+        ``lighting``: use this photometry instead of a random one (a simulated run keeps
+        one scene and a slowly drifting light, robotd.sim.world).
         """
         rng = self._rng if rng is None else rng
         n_var = self.cfg.sim.scene_variants
-        scene = self.variant(int(rng.integers(1, n_var + 1)) if randomize else 0)
+        if variant is None:
+            variant = int(rng.integers(1, n_var + 1)) if randomize else 0
+        elif not 0 <= variant <= n_var:
+            raise ValueError(f"scene variant {variant} is outside 0..{n_var} (sim.scene_variants)")
+        scene = self.variant(variant)
         x, y, theta = float(x), float(y), float(theta)
         polar = self._polar
         col0 = theta - math.pi / 2  # field direction of image direction a = 0 (image right)
@@ -285,7 +295,9 @@ class OmniRenderer:
         jitter = self.cfg.sim.misalign_max_px if randomize else 0.0
         jx, jy = (int(v) for v in np.rint(rng.uniform(-jitter, jitter, 2))) if jitter else (0, 0)
         self._to_frame(frame, jx, jy)
-        if randomize:
+        if lighting is not None:
+            self._apply_lighting(frame, lighting, rng)
+        elif randomize:
             self._photometry(frame, rng)
         return frame
 
@@ -376,16 +388,24 @@ class OmniRenderer:
         )  # fmt: skip
 
     def _photometry(self, frame: Uint8Array, rng: np.random.Generator) -> None:
-        """Exposure, white balance and gamma; optics blur; sensor noise (in that order)."""
-        lut = lighting_lut(
+        """Random exposure, white balance, gamma, blur and noise (see :meth:`_apply_lighting`)."""
+        wb = rng.uniform(0.85, 1.15, 3)
+        light = Lighting(
             gain=float(rng.uniform(0.65, 1.35)),
             gamma=float(rng.uniform(0.8, 1.25)),
-            white_balance=rng.uniform(0.85, 1.15, 3).tolist(),
+            white_balance=(float(wb[0]), float(wb[1]), float(wb[2])),
             black=float(rng.uniform(0.0, 12.0)),
+            blur_sigma=float(rng.uniform(0.4, 1.3)) if rng.random() < 0.7 else 0.0,
+            noise_level=int(rng.integers(len(self._noise.sigmas))),
         )
+        self._apply_lighting(frame, light, rng)
+
+    def _apply_lighting(self, frame: Uint8Array, light: Lighting, rng: np.random.Generator) -> None:
+        """Exposure, white balance and gamma (one LUT); optics blur; sensor noise, in place."""
+        lut = lighting_lut(light.gain, light.gamma, light.white_balance, light.black)
         cv2.LUT(frame, lut, dst=frame)
-        if rng.random() < 0.7:
-            k = 3 if rng.random() < 0.6 else 5
-            cv2.GaussianBlur(frame, (k, k), float(rng.uniform(0.4, 1.3)), dst=frame)
-        if self.cfg.sim.noise_sigma_max > 0:
-            self._noise.apply(frame, int(rng.integers(len(self._noise.sigmas))), rng)
+        if light.blur_sigma > 0:
+            k = 3 if light.blur_sigma < 0.8 else 5
+            cv2.GaussianBlur(frame, (k, k), light.blur_sigma, dst=frame)
+        if self.cfg.sim.noise_sigma_max > 0 and light.noise_level >= 0:
+            self._noise.apply(frame, min(light.noise_level, len(self._noise.sigmas) - 1), rng)

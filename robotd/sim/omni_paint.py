@@ -121,6 +121,22 @@ def paint_cylinders(
             np.copyto(polar[rows, :rest], colour[:, split:], where=hit[:, split:, None])
 
 
+@dataclass(frozen=True)
+class Lighting:
+    """Fixed photometry for a frame (instead of random): exposure, white balance, optics, noise.
+
+    ``blur_sigma`` in px (0: sharp); ``noise_level`` indexes the renderer's noise tiles
+    (-1: no noise). The defaults are a well-exposed, neutral camera with mild noise.
+    """
+
+    gain: float = 1.0
+    gamma: float = 1.0
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    black: float = 0.0
+    blur_sigma: float = 0.6
+    noise_level: int = 0
+
+
 def lighting_lut(
     gain: float, gamma: float, white_balance: Sequence[float], black: float
 ) -> Uint8Array:

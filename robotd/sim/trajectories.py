@@ -90,7 +90,7 @@ class PathTrajectory(Trajectory):
         if self.heading == "tangent":
             omega = v * curvature
         elif self.heading == "spin":
-            omega = self.spin_rad_s if 0.0 <= t_s <= self.duration_s else 0.0
+            omega = self.spin_rad_s if 0.0 <= t_s < self.duration_s else 0.0
         elif self.heading == "blend":
             omega = (self.heading1 - self.heading0) * v / max(self.path.length, 1e-12)
         else:
@@ -290,17 +290,24 @@ def match_random(
     return Chain(pieces)
 
 
-def kidnapping(before: Trajectory, after: Trajectory, *, t_jump_s: float | None = None) -> Chain:
+class Kidnapping(Chain):
+    """Two trajectories with a jump between them at ``jump_t_s`` (the robot was carried)."""
+
+    def __init__(self, before: Trajectory, after: Trajectory, jump_t_s: float) -> None:
+        super().__init__([_Truncated(before, jump_t_s), after])
+        self.jump_t_s = jump_t_s
+
+
+def kidnapping(
+    before: Trajectory, after: Trajectory, *, t_jump_s: float | None = None
+) -> Kidnapping:
     """``before`` until ``t_jump_s`` (default: its end), then ``after`` from wherever it starts.
 
     The pose jumps at ``t_jump_s`` (the robot was picked up and put down elsewhere); the
     attribute ``jump_t_s`` of the result says when.
     """
     cut = before.duration_s if t_jump_s is None else min(t_jump_s, before.duration_s)
-    head = _Truncated(before, cut)
-    chain = Chain([head, after])
-    chain.jump_t_s = cut  # type: ignore[attr-defined]
-    return chain
+    return Kidnapping(before, after, cut)
 
 
 class _Truncated(Trajectory):
