@@ -18,7 +18,7 @@ import sys
 from robotd.commands.common import add_config_arguments, config_from_args
 from robotd.errors import ConfigError
 from robotd.monitor.links import COMMAND_TIMEOUT_S, STATUS_POLL_PERIOD_S
-from robotd.monitor.maps import MAP_PRESETS
+from robotd.monitor.maps import MAP_PRESETS, ROOM_PRESET, marker_room_map
 from robotd.monitor.messages import check_connect_endpoint, derive_command_endpoint
 from robotd.monitor.server import MonitorServer
 
@@ -54,8 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--map",
         choices=MAP_PRESETS,
         default=None,
-        help="what to draw: a field preset or the report's 10 x 10 m marker room "
-        "(default: the config's field.preset)",
+        help="what to draw: a field preset, or the marker room of markers.map_file "
+        "(default: the report's 10 x 10 m room); default: the config's field.preset",
     )
     parser.add_argument(
         "--command-timeout",
@@ -127,9 +127,12 @@ def run(args: argparse.Namespace) -> int:
     ):
         if not 0.01 <= value <= 600.0:
             raise ConfigError(f"{flag} {value:g} s is outside 0.01..600 s")
+    # the room view shows the installer's markers (markers.map_file; "" = the report's room)
+    map_data = marker_room_map(cfg.markers.map_file) if preset == ROOM_PRESET else None
     server = MonitorServer(
         robots,
         map_preset=preset,
+        map_data=map_data,
         host=args.host,
         port=args.port,
         command_timeout_s=args.command_timeout,

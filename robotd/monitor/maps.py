@@ -50,13 +50,21 @@ def field_map(preset: str) -> dict[str, Any]:
     }
 
 
-def room_map(markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """The report's 10 m x 10 m room; ``markers`` are ``{"id", "x", "y", "z"}`` dicts (m).
+def room_map(
+    markers: list[dict[str, Any]] | None = None,
+    *,
+    size_x_m: float = ROOM_SIZE_M,
+    size_y_m: float = ROOM_SIZE_M,
+) -> dict[str, Any]:
+    """The marker room (the report's is 10 m x 10 m), walls and markers, frame F = room frame.
 
-    Markers outside the room are kept (a survey can be wrong) but the page draws them
-    where they are, so the mistake is visible. Raises ValueError for a marker without a
-    finite x and y.
+    ``markers`` are ``{"id", "x", "y", "z"}`` dicts (m), optionally with ``"normal"``
+    (``[nx, ny]``, into the room) and ``"size_m"``. A marker outside the room is kept (a
+    survey can be wrong) and drawn where it is, so the mistake shows. Raises ValueError
+    for a marker without a finite x and y, or a room size that is not positive.
     """
+    if not (size_x_m > 0 and size_y_m > 0):
+        raise ValueError(f"room size must be positive, got {size_x_m} x {size_y_m} m")
     out = []
     for m in markers or []:
         try:
@@ -65,17 +73,28 @@ def room_map(markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
             raise ValueError(f"marker {m!r} needs numeric 'x' and 'y' (m)") from err
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"marker {m!r} has a non-finite position")
-        out.append({"id": m.get("id"), "x": _r(x), "y": _r(y), "z": _r(float(m.get("z", 0.0)))})
-    s = ROOM_SIZE_M
+        entry: dict[str, Any] = {"id": m.get("id"), "x": _r(x), "y": _r(y)}
+        entry["z"] = _r(float(m.get("z", 0.0)))
+        if m.get("normal") is not None:
+            entry["normal"] = [_r(float(v)) for v in m["normal"][:2]]
+        if m.get("size_m") is not None:
+            entry["size_m"] = _r(float(m["size_m"]))
+        out.append(entry)
+    sx, sy = float(size_x_m), float(size_y_m)
     return {
         "kind": "room",
         "name": ROOM_PRESET,
-        "notes": "the report's 10 x 10 m test room (seeds/001)",
-        "bounds": [0.0, 0.0, s, s],
-        "carpet": [0.0, 0.0, s, s],
-        "playing_area": [0.0, 0.0, s, s],
+        "notes": f"marker room, {sx:g} x {sy:g} m (the report's is 10 x 10 m, seeds/001)",
+        "bounds": [0.0, 0.0, sx, sy],
+        "carpet": [0.0, 0.0, sx, sy],
+        "playing_area": [0.0, 0.0, sx, sy],
         "line_width_m": 0.1,
-        "segments": [[0.0, 0.0, s, 0.0], [s, 0.0, s, s], [s, s, 0.0, s], [0.0, s, 0.0, 0.0]],
+        "segments": [
+            [0.0, 0.0, sx, 0.0],
+            [sx, 0.0, sx, sy],
+            [sx, sy, 0.0, sy],
+            [0.0, sy, 0.0, 0.0],
+        ],
         "arcs": [],
         "points": [],
         "goal_posts": [],
@@ -86,8 +105,35 @@ def room_map(markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     }
 
 
+def marker_room_map(map_file: str = "") -> dict[str, Any]:
+    """The room and markers of a marker-map file (robotd.markers.map; "" = the report's room).
+
+    Raises ConfigError (from the loader) naming the file and the problem.
+    """
+    from robotd.markers.map import load_marker_map  # only the room view needs it
+
+    mm = load_marker_map(map_file or None)
+    markers = [
+        {
+            "id": m.id,
+            "x": float(m.center[0]),
+            "y": float(m.center[1]),
+            "z": float(m.center[2]),
+            "normal": [float(m.normal[0]), float(m.normal[1])],
+            "size_m": m.size_m,
+        }
+        for m in mm.markers
+    ]
+    if mm.room is None:
+        return room_map(markers)
+    return room_map(markers, size_x_m=mm.room.size_x_m, size_y_m=mm.room.size_y_m)
+
+
 def map_for(preset: str, markers: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """``room_map`` for ``"room"``, else ``field_map(preset)``; ValueError for an unknown name."""
+    """``room_map(markers)`` for ``"room"``, else ``field_map(preset)``.
+
+    ValueError for an unknown name.
+    """
     if preset == ROOM_PRESET:
         return room_map(markers)
     if preset not in FIELD_PRESETS:

@@ -74,6 +74,9 @@ def _dumps(obj: Any) -> str:
 class MonitorServer:
     """Serves the map page for ``robots``: a list of ``(pub_endpoint, cmd_endpoint)``.
 
+    The page draws ``map_data`` (robotd.monitor.maps) if given, else
+    ``map_for(map_preset, markers)``.
+
     Use as an async context manager (or ``start()`` / ``close()``); ``url`` is the page's
     address once started (``port=0`` picks a free port). Raises RobotdError when the
     address cannot be bound, ConfigError for a bad endpoint and ValueError for an
@@ -86,6 +89,7 @@ class MonitorServer:
         *,
         map_preset: str = "krsbi",
         markers: list[dict[str, Any]] | None = None,
+        map_data: dict[str, Any] | None = None,
         host: str = "127.0.0.1",
         port: int = 8080,
         push_rate_hz: float = PUSH_RATE_HZ,
@@ -94,7 +98,7 @@ class MonitorServer:
         trail_s: float = TRAIL_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.map = map_for(map_preset, markers)
+        self.map = map_data if map_data is not None else map_for(map_preset, markers)
         self.host, self.port = host, port
         self.push_period_s = 1.0 / push_rate_hz
         self.status_poll_s = status_poll_s

@@ -13,6 +13,7 @@ import json
 import os
 import re
 import signal
+import socket
 import sys
 from collections.abc import AsyncIterator, Callable, Sequence
 from pathlib import Path
@@ -204,12 +205,20 @@ async def fake_robot(*args: str) -> AsyncIterator[FakeRobotProcess]:
         await robot.stop()
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 @contextlib.asynccontextmanager
 async def monitor(
     robots: Sequence[tuple[str, str]], *extra: str
 ) -> AsyncIterator[tuple[str, RobotdProcess]]:
-    """`robotd monitor` on a free port for ``robots`` (pub, cmd); yields (url, process)."""
-    args = ["monitor", "--port", "0"]
+    """`robotd monitor` for ``robots`` (pub, cmd), on a free port unless ``extra`` names one;
+    yields (url, process)."""
+    args = ["monitor"] if "--port" in extra else ["monitor", "--port", "0"]
     for pub, cmd in robots:
         args += ["--connect", pub, "--command", cmd]
     async with robotd(*args, *extra) as p:

@@ -50,9 +50,19 @@ async def robot_pose(robot: FakeRobotProcess) -> dict[str, Any]:
     return dict(reply["pose"])
 
 
+async def wait_js(page: Any, expression: str, timeout_s: float = WAIT_MS / 1000) -> None:
+    """Poll a JS expression until true. (page.wait_for_function evaluates strings with eval,
+    which the page's Content-Security-Policy rightly forbids; page.evaluate is not eval.)"""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not await page.evaluate(expression):
+        assert loop.time() < deadline, f"{expression} not true within {timeout_s} s"
+        await asyncio.sleep(0.05)
+
+
 async def open_page(page: Any, url: str) -> None:
     await page.goto(url)
-    await page.wait_for_function("window.monitor && window.monitor.connected()", timeout=WAIT_MS)
+    await wait_js(page, "!!(window.monitor && window.monitor.connected())")
 
 
 async def canvas_rgb(page: Any, x_m: float, y_m: float) -> list[int]:
@@ -234,3 +244,29 @@ async def test_the_page_follows_a_robot_that_goes_away_and_comes_back(
     await page.locator("#cmd-result.ok").filter(has_text="start: ok").wait_for(timeout=WAIT_MS)
     assert robot.state["enabled"] is True
     assert page.js_errors == []
+
+
+async def test_the_page_reconnects_when_the_monitor_server_restarts(
+    page: Any, robot: FakeRobotProcess
+) -> None:
+    port = processes.free_port()
+    robots = [(robot.pub_endpoint, robot.cmd_endpoint)]
+    async with processes.monitor(robots, "--port", str(port)) as (url, _):
+        await open_page(page, url)
+        await (
+            page.locator(".robot[data-link=r0] .state")
+            .filter(has_text="online")
+            .wait_for(timeout=WAIT_MS)
+        )
+    await (
+        page.locator("#conn.offline")
+        .filter(has_text="monitor server lost")
+        .wait_for(timeout=WAIT_MS)
+    )
+    async with processes.monitor(robots, "--port", str(port)):
+        await wait_js(page, "window.monitor.connected()")
+        await page.click("#btn-stop")
+        await page.locator("#cmd-result.ok").filter(has_text="stop: ok").wait_for(timeout=WAIT_MS)
+    assert robot.commands("stop") == [{"v": 1, "cmd": "stop"}]
+    # the only console errors are the browser's own reports of the refused reconnects
+    assert all("WebSocket" in e for e in page.js_errors), page.js_errors

@@ -39,6 +39,7 @@ async def test_the_command_serves_the_page_and_stops_on_sigterm() -> None:
         async with aiohttp.ClientSession() as s, s.get(f"{url}api/state") as r:
             state = await r.json()
         assert state["map"]["kind"] == "room" and state["map"]["bounds"] == [0, 0, 10, 10]
+        assert len(state["map"]["markers"]) == 8  # the report's room (markers.map_file = "")
         assert state["links"][0]["cmd"] == "tcp://127.0.0.1:9"
         assert await proc.stop() == 0
     assert any(

@@ -11,7 +11,7 @@ import pytest
 
 from robotd.errors import ConfigError
 from robotd.field import field_preset
-from robotd.monitor.maps import MAP_PRESETS, ROOM_SIZE_M, map_for, room_map
+from robotd.monitor.maps import MAP_PRESETS, ROOM_SIZE_M, map_for, marker_room_map, room_map
 from robotd.monitor.messages import (
     BadMessageError,
     check_command,
@@ -163,3 +163,17 @@ def test_room_map_is_the_reports_10_m_room_with_its_markers() -> None:
     with pytest.raises(ValueError, match="choose one of"):
         map_for("wembley")
     assert set(MAP_PRESETS) == {"krsbi", "msl", "room"}
+
+
+def test_the_room_view_shows_the_installers_markers_on_the_walls() -> None:
+    m = marker_room_map("")  # the shipped map of the report's room
+    assert m["bounds"] == [0.0, 0.0, 10.0, 10.0]
+    assert sorted(mk["id"] for mk in m["markers"]) == list(range(8))
+    for mk in m["markers"]:
+        on_wall = min(mk["x"], mk["y"], 10.0 - mk["x"], 10.0 - mk["y"]) < 1e-6
+        assert on_wall, mk
+        nx, ny = mk["normal"]
+        # the normal points into the room
+        assert 0.0 < mk["x"] + nx < 10.0 and 0.0 < mk["y"] + ny < 10.0
+    with pytest.raises(ConfigError, match="cannot read"):
+        marker_room_map("/nonexistent/markers.toml")

@@ -162,13 +162,24 @@
       this.drawGoals(c);
       for (const mk of m.markers || []) {
         const [sx, sy] = this.toScreen(mk.x, mk.y);
+        const half = Math.max(5, ((mk.size_m || 0.3) / 2) * this.scale);
+        if (mk.normal) {
+          // which way the marker faces, into the room
+          c.strokeStyle = "#ffd166";
+          c.lineWidth = 2;
+          this.line(c, sx, sy, sx + mk.normal[0] * 2.2 * half, sy - mk.normal[1] * 2.2 * half);
+        }
         c.fillStyle = "#000";
-        c.fillRect(sx - 5, sy - 5, 10, 10);
+        c.fillRect(sx - half, sy - half, 2 * half, 2 * half);
         c.strokeStyle = "#fff";
         c.lineWidth = 1.5;
-        c.strokeRect(sx - 5, sy - 5, 10, 10);
+        c.strokeRect(sx - half, sy - half, 2 * half, 2 * half);
         c.fillStyle = "#fff";
-        c.fillText(`#${mk.id}`, sx + 7, sy - 6);
+        c.font = "12px sans-serif";
+        const label = `#${mk.id}  z ${mk.z.toFixed(1)} m`;
+        const n = mk.normal || [0, 1];
+        c.fillText(label, sx + n[0] * 3.2 * half - (n[0] < -0.5 ? c.measureText(label).width : n[0] > 0.5 ? 0 : c.measureText(label).width / 2),
+          sy - n[1] * 3.2 * half + 4);
       }
     }
 
