@@ -121,8 +121,14 @@ class VisionSection:
     method: str = opt("cnn", choices=("cnn", "markers", "both", "none"))
     model: str = opt("models/robotd-cnn.onnx", doc="ONNX file, relative to the repo/package root")
     intra_op_threads: int = opt(1, min=1, max=64)
-    line_mark_width_px: int = opt(20, min=1, max=60, doc="w_vm, eq. 9")
-    line_mark_length_px: int = opt(160, min=1, max=180, doc="l_vm, eq. 8")
+    line_mark_width_px: int = opt(20, min=1, max=60, doc="w_vm, eq. 9 (px of the 360 px Ip)")
+    line_mark_length_px: int = opt(160, min=1, max=180, doc="l_vm, eq. 8 (px of the 360 px Ip)")
+    input_px: int = opt(96, min=31, max=720, doc="CNN input side; checked against the model")
+    ip_px: int = opt(360, min=32, max=2048, doc="side of Ip, the pre-processed crop (3.1)")
+    green_hsv_min: list[int] = opt([35, 60, 40], doc="field green, OpenCV HSV (H 0-180) lower")
+    green_hsv_max: list[int] = opt([85, 255, 255], doc="field green, OpenCV HSV upper")
+    close_px: int = opt(15, min=0, max=99, doc="closing kernel that bridges white lines")
+    min_field_fraction: float = opt(0.05, min=0.0, max=1.0, doc="less green: frame unusable")
 
 
 @dataclass(frozen=True)
@@ -131,6 +137,16 @@ class MarkersSection:
 
     map_file: str = opt("", doc="marker map TOML; empty = the report's 10x10 m room")
     solver: str = opt("lsq", choices=("lsq", "bfgs", "lbfgsb"))
+    equirect_width: int = opt(2048, min=256, max=16384, doc="360 camera frame width (2:1)")
+    equirect_height: int = opt(1024, min=128, max=8192, doc="360 camera frame height")
+    min_markers: int = opt(3, min=3, max=100, doc="fewer distinct markers: no fix")
+    bearing_sigma_deg: float = opt(0.03, min=0.001, max=5.0, doc="corner bearing noise floor")
+    outlier_gate_deg: float = opt(0.3, min=0.01, max=10.0, doc="marker RMS miss that rejects it")
+    ring_views: int = opt(8, min=5, max=24, doc="search views around the horizon")
+    ring_fov_deg: float = opt(90.0, min=60.0, max=150.0, doc="width of each search view")
+    tracking: bool = opt(True, doc="look near the predicted bearings after a fix")
+    track_margin_deg: float = opt(3.0, min=0.0, max=30.0, doc="patch margin for prediction error")
+    full_search_every: int = opt(0, min=0, doc="force a ring search every N frames; 0 = on loss")
 
 
 @dataclass(frozen=True)
@@ -152,6 +168,8 @@ class FusionSection:
     odo_slip_frac: float = opt(0.05, min=0.0, max=1.0, doc="odometry velocity noise per m/s of speed")
     odo_sigma_rad_s: float = opt(0.05, min=1e-5, doc="wheel odometry turn rate noise floor")
     odo_turn_slip_frac: float = opt(0.1, min=0.0, max=1.0, doc="odometry turn noise per rad/s")
+    odo_scale_sigma: float = opt(0.05, min=0.0, max=0.5, doc="initial std of the odometry scales")
+    odo_scale_walk_per_sqrt_s: float = opt(0.001, min=0.0, doc="odometry scale random walk")
     gyro_sigma_rad_s: float = opt(0.002, min=1e-6, doc="gyro rate noise per sample")
     gyro_heading_sigma_deg: float = opt(3.0, min=0.01, doc="std of an integrated-gyro heading")
     gyro_heading_jump_deg: float = opt(5.0, min=0.1, doc="gyro heading jump read as a new reference")

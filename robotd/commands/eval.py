@@ -1,0 +1,103 @@
+"""`robotd eval --model M --sim N --seed S [--json]`: a CNN model on freshly rendered frames.
+
+Renders N scenes from seed S through the omni simulator (noise, surroundings and
+occluding robots on) and runs each through the full run-time pipeline (pre-processing,
+the model's heading encoding, onnxruntime, probability -> position). Prints accuracy,
+position error, mirror-cell confusion and calibration; with --json one JSON object is
+the last line. ``--heatmap FILE.png`` writes the per-cell accuracy over the field.
+
+The seed must not be the model's training data seed (recorded in its metadata): the
+point is frames the network has never seen.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from robotd.commands.common import (
+    add_config_arguments,
+    add_json_argument,
+    config_from_args,
+    print_json_line,
+    print_table,
+)
+from robotd.errors import ConfigError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `robotd eval`."""
+    add_config_arguments(parser)
+    add_json_argument(parser)
+    parser.add_argument("--model", help="ONNX file (default: vision.model)")
+    parser.add_argument("--sim", type=int, default=1000, metavar="N", help="frames to render")
+    parser.add_argument("--seed", type=int, default=12345, help="scene + renderer seed")
+    parser.add_argument(
+        "--heading-noise-deg",
+        type=float,
+        default=1.0,
+        help="σ of the Gaussian error added to the true heading given to the model",
+    )
+    parser.add_argument("--heatmap", metavar="PNG", help="write per-cell accuracy as a heat map")
+    parser.add_argument("--threads", type=int, help="onnxruntime threads (default: config)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and report; exit 0 (the numbers are the result, not a pass/fail)."""
+    from dataclasses import replace
+
+    from robotd.training.evaluate import evaluate_model, heatmap_png
+    from robotd.vision.cnn import CnnLocalizer
+
+    cfg = config_from_args(args)
+    if args.sim < 1:
+        raise ConfigError(f"--sim {args.sim}: need at least one frame")
+    if args.threads:
+        cfg = replace(cfg, vision=replace(cfg.vision, intra_op_threads=args.threads))
+    loc = CnnLocalizer.from_config(cfg, model_path=args.model, adopt_model=True)
+    data_seed = (loc.meta.trained.get("data") or {}).get("data_seed")
+    if data_seed is not None and int(data_seed) == args.seed:
+        raise ConfigError(
+            f"--seed {args.seed} is the model's training data seed; pick another to evaluate "
+            f"on unseen frames"
+        )
+    report = evaluate_model(
+        cfg,
+        loc,
+        args.sim,
+        args.seed,
+        heading_noise_deg=args.heading_noise_deg,
+        progress=lambda i, n: print(f"... {i}/{n} frames", file=sys.stderr, flush=True),
+    )
+    s = report.summary()
+    s["model"] = args.model or cfg.vision.model
+    print_table(
+        ["metric", "value"],
+        [
+            ["frames", s["n"]],
+            ["cell accuracy", s["accuracy"]],
+            ["accuracy within 1 cell", s["neighbour_accuracy"]],
+            ["mean position error m", s["mean_error_m"]],
+            ["median / p90 error m", f"{s['median_error_m']} / {s['p90_error_m']}"],
+            ["arg-max centre error m", s["argmax_mean_error_m"]],
+            ["mirror confusion x / y / xy", "{x} / {y} / {xy}".format(**s["mirror_confusion"])],
+            ["NEES mean (2 = honest)", s["nees_mean"]],
+            ["inside 95 % ellipse", s["within_2sigma"]],
+            ["worst cell accuracy", s["worst_cell_accuracy"]],
+            ["pipeline ms / frame", s["pipeline_ms"]],
+            ["onnxruntime ms / frame (batched)", s["infer_ms"]],
+        ],
+    )
+    if args.heatmap:
+        path = heatmap_png(
+            report.per_cell_accuracy,
+            loc.meta.grid,
+            args.heatmap,
+            title=f"{loc.encoding.tag} {loc.meta.input_px}px seed {args.seed}: acc {s['accuracy']}",
+            field_name=cfg.field.preset,
+        )
+        print(f"heat map: {path}")
+        s["heatmap"] = str(path)
+    if args.json:
+        print_json_line(s)
+    return 0

@@ -1,0 +1,307 @@
+"""Labelled frames for training and evaluation, rendered through the omni simulator.
+
+A :class:`FrameSet` holds pre-processed Ip images (section 3.1, at the CNN input size)
+with their ground truth (x, y, θ, cell). The heading encoding (line mark, de-rotation) is
+*not* baked in: it is applied when a batch is drawn, so one rendered set serves every
+ablation variant and the heading can be jittered like a real gyro's.
+
+Scenes: robot position uniform over the 108-cell grid, heading uniform, 0..``max_robots``
+other robots (occluders) placed uniformly on the grid at least ``ROBOT_CLEARANCE_M`` from
+ours, a ball on the field with probability ``BALL_P``; the renderer adds its own noise,
+lighting and surroundings (``randomize=True``). Everything is drawn from
+``numpy.random.default_rng(seed)``, so a seed names a data set exactly.
+
+torch-free: `robotd eval` uses this module at run time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, Protocol
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from robotd.config import Config
+from robotd.field import Grid
+from robotd.vision.preprocess import Preprocessor
+
+ROBOT_RADIUS_M: Final = 0.25  # other robots, as occluders (MSL/KRSBI size class)
+ROBOT_CLEARANCE_M: Final = 0.55  # their centre at least this far from ours (two bodies)
+BALL_P: Final = 0.5
+
+
+class RenderFn(Protocol):
+    """The renderer's call (robotd.sim.omni.OmniRenderer.render)."""
+
+    def __call__(
+        self,
+        x: float,
+        y: float,
+        theta: float,
+        *,
+        obstacles: Any = (),
+        ball: Any = None,
+        rng: np.random.Generator | None = None,
+        randomize: bool = True,
+    ) -> npt.NDArray[np.uint8]: ...
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One frame's ground truth: pose (m, rad), occluding robots (x, y, r), ball or None."""
+
+    x: float
+    y: float
+    theta: float
+    obstacles: tuple[tuple[float, float, float], ...]
+    ball: tuple[float, float] | None
+
+
+def sample_scenes(rng: np.random.Generator, n: int, grid: Grid, max_robots: int) -> Iterator[Scene]:
+    """``n`` random scenes on ``grid`` (see the module docstring)."""
+    for _ in range(n):
+        x = float(rng.uniform(0.0, grid.width_m))
+        y = float(rng.uniform(0.0, grid.height_m))
+        theta = float(rng.uniform(-math.pi, math.pi))
+        obstacles: list[tuple[float, float, float]] = []
+        k = int(rng.integers(0, max_robots + 1)) if max_robots > 0 else 0
+        while len(obstacles) < k:
+            ox, oy = rng.uniform(0.0, grid.width_m), rng.uniform(0.0, grid.height_m)
+            if math.hypot(ox - x, oy - y) >= ROBOT_CLEARANCE_M:
+                obstacles.append((float(ox), float(oy), ROBOT_RADIUS_M))
+        ball = None
+        if rng.random() < BALL_P:
+            ball = (float(rng.uniform(0.0, grid.width_m)), float(rng.uniform(0.0, grid.height_m)))
+        yield Scene(x, y, theta, tuple(obstacles), ball)
+
+
+@dataclass
+class FrameSet:
+    """Pre-processed frames and labels. ``images`` (N, S, S, 3) uint8 BGR Ip at input size."""
+
+    images: npt.NDArray[np.uint8]
+    x: npt.NDArray[np.float64]
+    y: npt.NDArray[np.float64]
+    theta: npt.NDArray[np.float64]
+    cell: npt.NDArray[np.int64]
+    field_fraction: npt.NDArray[np.float64]
+    info: dict[str, Any]
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+    def subset(self, idx: npt.NDArray[np.int64]) -> FrameSet:
+        """The frames at ``idx`` (a copy)."""
+        return FrameSet(
+            self.images[idx],
+            self.x[idx],
+            self.y[idx],
+            self.theta[idx],
+            self.cell[idx],
+            self.field_fraction[idx],
+            dict(self.info),
+        )
+
+    def head(self, m: int) -> FrameSet:
+        """The first ``m`` frames (self when it has no more)."""
+        return self if m >= len(self) else self.subset(np.arange(m))
+
+    def save(self, path: str | Path) -> None:
+        """Write an .npz (uncompressed: the images hardly compress, loading stays fast)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(
+            p,
+            images=self.images,
+            x=self.x,
+            y=self.y,
+            theta=self.theta,
+            cell=self.cell,
+            field_fraction=self.field_fraction,
+            info=np.array(repr(self.info)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> FrameSet:
+        """Read a set written by :meth:`save`; OSError/ValueError if it is not one."""
+        import ast
+
+        with np.load(Path(path), allow_pickle=False) as z:
+            return cls(
+                z["images"],
+                z["x"],
+                z["y"],
+                z["theta"],
+                z["cell"],
+                z["field_fraction"],
+                ast.literal_eval(str(z["info"])),
+            )
+
+    @classmethod
+    def concat(cls, sets: list[FrameSet]) -> FrameSet:
+        """One set from several (infos merged into ``info["parts"]``)."""
+        return cls(
+            np.concatenate([s.images for s in sets]),
+            np.concatenate([s.x for s in sets]),
+            np.concatenate([s.y for s in sets]),
+            np.concatenate([s.theta for s in sets]),
+            np.concatenate([s.cell for s in sets]),
+            np.concatenate([s.field_fraction for s in sets]),
+            {"parts": [s.info for s in sets]},
+        )
+
+
+def omni_renderer(cfg: Config, seed: int) -> RenderFn:
+    """The simulator's omni renderer (robotd.sim.omni), imported only when needed."""
+    from robotd.sim.omni import OmniRenderer
+
+    return OmniRenderer(cfg, seed=seed).render
+
+
+def chunk_seed(seed: int, chunk: int) -> int:
+    """The renderer seed of chunk ``chunk`` of data set ``seed`` (32-bit, derived, not reused).
+
+    Each chunk gets its own renderer and so its own surroundings variants: a set of K
+    chunks shows K x ``sim.scene_variants`` venues, and an evaluation seed shows others.
+    """
+    return int(np.random.SeedSequence([int(seed), int(chunk)]).generate_state(1)[0])
+
+
+def render_frames(
+    cfg: Config,
+    n: int,
+    seed: int,
+    *,
+    out_px: tuple[int, ...],
+    render: RenderFn | None = None,
+    rng: np.random.Generator | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[int, FrameSet]:
+    """Render ``n`` scenes and pre-process each to every size in ``out_px``.
+
+    ``render`` defaults to an OmniRenderer seeded with ``seed``; ``rng`` (scenes and the
+    renderer's randomness) to ``default_rng(seed)``. Returns {size: FrameSet}. Every
+    size is the same Ip (``cfg.vision.ip_px``) area-resized, as at run time.
+    """
+    grid = Grid()
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    render = render or omni_renderer(cfg, seed)
+    pre = Preprocessor.from_config(cfg, out_px=cfg.vision.ip_px)
+    images = {s: np.empty((n, s, s, 3), np.uint8) for s in out_px}
+    xs, ys, ts = np.empty(n), np.empty(n), np.empty(n)
+    frac = np.empty(n)
+    t0 = time.monotonic()
+    for i, sc in enumerate(sample_scenes(rng, n, grid, cfg.sim.opponents)):
+        frame = render(sc.x, sc.y, sc.theta, obstacles=sc.obstacles, ball=sc.ball, rng=rng)
+        out = pre.run(frame)
+        for s, arr in images.items():
+            arr[i] = (
+                out.image
+                if s == out.image.shape[0]
+                else cv2.resize(out.image, (s, s), interpolation=cv2.INTER_AREA)
+            )
+        frac[i] = out.field_fraction
+        xs[i], ys[i], ts[i] = sc.x, sc.y, sc.theta
+        if progress is not None and (i + 1) % 500 == 0:
+            progress(i + 1, n)
+    info = {
+        "generator": "robotd.sim.omni.OmniRenderer (randomize=True)",
+        "seed": int(seed),
+        "n": int(n),
+        "ip_px": int(cfg.vision.ip_px),
+        "max_robots": int(cfg.sim.opponents),
+        "render_s": round(time.monotonic() - t0, 1),
+    }
+    cells = grid.cells_of(xs, ys)
+    return {
+        s: FrameSet(arr, xs, ys, ts, cells, frac, {**info, "out_px": s})
+        for s, arr in images.items()
+    }
+
+
+def _render_chunk(job: tuple[Config, int, int, int, tuple[int, ...], str]) -> str:
+    cfg, seed, chunk, n, sizes, directory = job
+    sets = render_frames(
+        cfg,
+        n,
+        chunk_seed(seed, chunk),
+        out_px=sizes,
+        rng=np.random.default_rng([seed, chunk]),
+    )
+    for s, fs in sets.items():
+        fs.info.update({"data_seed": seed, "chunk": chunk})
+        fs.save(Path(directory) / f"chunk{chunk:03d}_{s}px.npz")
+    return directory
+
+
+def build_dataset(
+    cfg: Config,
+    n: int,
+    seed: int,
+    cache_dir: str | Path,
+    *,
+    out_px: tuple[int, ...],
+    chunk_size: int = 2500,
+    workers: int = 1,
+    log: Callable[[str], None] = print,
+) -> dict[int, FrameSet]:
+    """Data set ``seed`` of ``n`` frames, rendered in chunks into ``cache_dir`` and reused.
+
+    Chunk k holds scenes from ``default_rng([seed, k])`` rendered by a renderer seeded
+    :func:`chunk_seed` (seed, k). Chunks already on disk are loaded, so an interrupted
+    generation resumes; ``workers`` > 1 renders chunks in parallel processes.
+    """
+    directory = Path(cache_dir) / f"seed{seed}"
+    directory.mkdir(parents=True, exist_ok=True)
+    n_chunks = math.ceil(n / chunk_size)
+    sizes = [min(chunk_size, n - k * chunk_size) for k in range(n_chunks)]
+
+    def have(k: int) -> bool:
+        # A chunk's first m scenes do not depend on its length (one rng stream per
+        # chunk), so a longer chunk on disk serves a shorter request.
+        for s in out_px:
+            path = directory / f"chunk{k:03d}_{s}px.npz"
+            if not path.exists():
+                return False
+            with np.load(path) as z:
+                if z["x"].shape[0] < sizes[k]:
+                    return False
+        return True
+
+    todo = [
+        (cfg, seed, k, sizes[k], tuple(out_px), str(directory))
+        for k in range(n_chunks)
+        if not have(k)
+    ]
+    if todo:
+        log(f"rendering {len(todo)} of {n_chunks} chunks into {directory} ({workers} workers)")
+        t0 = time.monotonic()
+        if workers > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("fork").Pool(workers) as pool:
+                for i, _ in enumerate(pool.imap_unordered(_render_chunk, todo), 1):
+                    log(f"  chunk {i}/{len(todo)} done, {time.monotonic() - t0:.0f}s")
+        else:
+            for i, job in enumerate(todo, 1):
+                _render_chunk(job)
+                log(f"  chunk {i}/{len(todo)} done, {time.monotonic() - t0:.0f}s")
+    out = {}
+    for s in out_px:
+        parts = [
+            FrameSet.load(directory / f"chunk{k:03d}_{s}px.npz").head(sizes[k])
+            for k in range(n_chunks)
+        ]
+        fs = FrameSet.concat(parts)
+        fs.info = {"data_seed": seed, "n": len(fs), "chunks": n_chunks, "out_px": s,
+                   "generator": parts[0].info.get("generator"), "ip_px": parts[0].info.get("ip_px"),
+                   "max_robots": parts[0].info.get("max_robots"),
+                   "render_s": round(sum(p.info.get("render_s", 0.0) for p in parts), 1)}  # fmt: skip
+        out[s] = fs
+    return out

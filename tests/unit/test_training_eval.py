@@ -1,0 +1,116 @@
+"""Data sets and the evaluation: scenes, chunk cache, scores, mirror confusion, heat map."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from robotd.config import Config
+from robotd.field import Grid
+from robotd.training.data import FrameSet, build_dataset, chunk_seed, render_frames, sample_scenes
+from robotd.training.evaluate import heatmap_png, score
+
+G = Grid()
+
+
+class FakeRender:
+    """A scriptable stand-in for OmniRenderer.render that records its calls.
+
+    Draws a green disc with one white line whose angle follows the heading, so the
+    pre-processing finds a field. Only for exercising the data plumbing.
+    """
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[float, float, float, int, bool]] = []
+
+    def __call__(self, x, y, theta, *, obstacles=(), ball=None, rng=None, randomize=True):
+        self.calls.append((x, y, theta, len(tuple(obstacles)), ball is not None))
+        img = np.zeros((360, 640, 3), np.uint8)
+        cv2.circle(img, (320, 180), 170, (40, 160, 40), -1)
+        u, v = 320 + 150 * math.cos(theta), 180 - 150 * math.sin(theta)
+        cv2.line(img, (320, 180), (round(u), round(v)), (255, 255, 255), 5)
+        return img
+
+
+def test_scenes_cover_the_grid_and_keep_robots_apart() -> None:
+    scenes = list(sample_scenes(np.random.default_rng(0), 400, G, max_robots=3))
+    xs = np.array([s.x for s in scenes])
+    ys = np.array([s.y for s in scenes])
+    assert xs.min() >= 0 and xs.max() <= G.width_m and ys.max() <= G.height_m
+    assert len(set(G.cells_of(xs, ys).tolist())) > 90  # nearly every cell of 108
+    counts = {len(s.obstacles) for s in scenes}
+    assert counts == {0, 1, 2, 3}
+    for s in scenes:
+        for ox, oy, r in s.obstacles:
+            assert math.hypot(ox - s.x, oy - s.y) >= 0.55 and r == 0.25
+    assert 0.3 < np.mean([s.ball is not None for s in scenes]) < 0.7
+    again = list(sample_scenes(np.random.default_rng(0), 5, G, max_robots=3))
+    assert again == scenes[:5]  # a seed names a data set
+
+
+def test_render_frames_labels_and_sizes() -> None:
+    fake = FakeRender()
+    sets = render_frames(Config(), 12, 3, out_px=(64, 96), render=fake)
+    assert set(sets) == {64, 96} and len(fake.calls) == 12
+    fs = sets[64]
+    assert fs.images.shape == (12, 64, 64, 3)
+    assert np.array_equal(fs.cell, G.cells_of(fs.x, fs.y))
+    assert [c[:3] for c in fake.calls] == list(zip(fs.x, fs.y, fs.theta, strict=True))
+    assert np.all(fs.field_fraction > 0.5)
+
+
+def test_chunk_cache_is_reused_and_prefix_stable(tmp_path: Path, monkeypatch) -> None:
+    fake = FakeRender()
+    monkeypatch.setattr("robotd.training.data.omni_renderer", lambda cfg, seed: fake)
+    a = build_dataset(Config(), 30, 7, tmp_path, out_px=(64,), chunk_size=20, log=lambda m: None)
+    assert len(fake.calls) == 30 and len(a[64]) == 30
+    b = build_dataset(Config(), 25, 7, tmp_path, out_px=(64,), chunk_size=20, log=lambda m: None)
+    assert len(fake.calls) == 30  # nothing re-rendered: 25 frames are a prefix of the chunks
+    assert np.array_equal(b[64].x, np.concatenate([a[64].x[:20], a[64].x[20:25]]))
+    assert chunk_seed(7, 0) != chunk_seed(7, 1) and chunk_seed(7, 0) == chunk_seed(7, 0)
+    path = tmp_path / "set.npz"
+    a[64].save(path)
+    back = FrameSet.load(path)
+    assert np.array_equal(back.images, a[64].images) and back.info == a[64].info
+
+
+def one_hot(cells: np.ndarray) -> np.ndarray:
+    p = np.full((len(cells), G.n_cells), 1e-6, np.float32)
+    p[np.arange(len(cells)), cells] = 1.0
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def test_score_perfect_and_mirrored() -> None:
+    rng = np.random.default_rng(1)
+    xy = np.stack([rng.uniform(0, G.width_m, 300), rng.uniform(0, G.height_m, 300)], axis=1)
+    true = G.cells_of(xy[:, 0], xy[:, 1])
+    good = score(one_hot(true), xy, G)
+    assert good.accuracy == 1.0 and good.mirror_confusion["any"] == 0.0
+    assert good.mean_error_m < 0.4 and good.neighbour_accuracy == 1.0
+    assert 0.5 < good.nees_mean < 3.0  # uniform in the cell vs cell²/12: ≈ 2
+    mirrored = np.array([G.mirror_cells(int(c))["xy"] for c in true])
+    bad = score(one_hot(mirrored), xy, G)
+    off_centre = mirrored != true
+    assert bad.accuracy == pytest.approx(1 - off_centre.mean())
+    assert bad.mirror_confusion["xy"] == pytest.approx(off_centre.mean())
+    assert bad.mean_error_m > 2.0
+    s = bad.summary()
+    assert {"accuracy", "mean_error_m", "n"} <= set(s) and s["n"] == 300
+    assert np.nanmin(bad.per_cell_accuracy) == 0.0 and bad.per_cell_count.sum() == 300
+
+
+def test_heatmap_png(tmp_path: Path) -> None:
+    acc = np.linspace(0, 1, G.n_cells)
+    acc[5] = np.nan
+    path = heatmap_png(acc, G, tmp_path / "h.png", title="t", px_per_cell=80)
+    img = cv2.imread(str(path))
+    assert img.shape == (12 * 80 + 30, 9 * 80, 3)
+    # Cell 0 (bottom-left, accuracy 0) is red, cell 107 (top-right, 1.0) green; the
+    # sampled pixels avoid the text and the drawn field lines.
+    b0 = img[30 + 11 * 80 + 40, 60]
+    b107 = img[30 + 40, 8 * 80 + 60]
+    assert b0[2] > 200 and b0[1] < 50 and b107[1] > 200 and b107[2] < 50
