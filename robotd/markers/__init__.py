@@ -1,0 +1,8 @@
+"""Angle-of-arrival positioning from ArUco wall markers and a 360-degree camera (seeds/001).
+
+``map`` (the installer's marker-map file), ``geometry`` (frames, bearings, projections),
+``detect`` (ArUco on perspective re-projections of the equirectangular image),
+``resection`` (pose from bearings: RANSAC + least squares, covariance), ``localizer``
+(the daemon-facing :class:`~robotd.markers.localizer.MarkerLocalizer`), ``routes`` (the
+report's four test routes) and ``evaluate`` (``robotd markers-eval``).
+"""

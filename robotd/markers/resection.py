@@ -1,0 +1,407 @@
+"""Resection: the camera's position and orientation from bearings to surveyed markers.
+
+The surveyor's problem (three-point resection) with a 360-degree camera, in three steps:
+
+1. **Hypotheses (RANSAC).** With the camera about level, the azimuths of three markers fix
+   x, y and yaw. We solve that *linearly*: in the camera frame a marker's horizontal
+   position ``q = Rᵀ(p − C)`` is parallel to its measured bearing b, so
+   ``b × q = 0`` is one linear equation in ``(cos ψ, sin ψ, t_x, t_y)`` with ``t = −RᵀC``,
+   and the null vector of three such rows, scaled to ``cos² + sin² = 1``, is the pose.
+   z follows from the elevations. Every triple of distinct markers is one hypothesis; each
+   is scored by how many markers it explains (MSAC), so one wrong detection — a misread id,
+   a decoy, a marker partly hidden — cannot choose the answer.
+2. **Refinement.** All six parameters (x, y, z, roll, pitch, yaw) by nonlinear least
+   squares on every corner of every inlier marker: the residual is the difference of unit
+   direction vectors, projected on the tangent plane of the measured bearing (radians,
+   smooth everywhere: azimuth never wraps, so there is no 358-degree failure at the seam).
+   ``scipy.optimize.least_squares`` (trust-region, soft-L1 loss) is the default; the
+   report's BFGS and L-BFGS-B are available on the same cost.
+3. **Verification.** A marker whose corners still miss by more than the gate is rejected
+   and the pose re-solved; too few markers left is a failure with its reason, never a guess.
+   The covariance is ``σ² (JᵀJ)⁻¹`` at the solution with σ the larger of the nominal
+   bearing noise and the residuals' own.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+from robotd.markers.detect import Observation
+from robotd.markers.geometry import (
+    FloatArray,
+    rot_x,
+    rot_y,
+    rot_z,
+    rpy_to_matrix,
+    tangent_basis,
+    wrap_angle,
+)
+from robotd.markers.map import MarkerMap
+
+SOLVERS = ("lsq", "bfgs", "lbfgsb")
+HYPOTHESIS_GATE_RAD = math.radians(3.0)  # level-camera hypotheses ignore roll/pitch
+MAX_TRIPLES = 120  # all triples of up to 10 markers; a random subset beyond
+MAX_REJECT_ROUNDS = 3
+POSITION_SANITY_MARGIN_M = 0.5  # a solution this far outside the room box is not believed
+
+
+@dataclass(frozen=True)
+class Pose6:
+    """Camera pose: position (m, world frame) and roll, pitch, yaw (rad, geometry.py)."""
+
+    x: float
+    y: float
+    z: float
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+    @classmethod
+    def from_vector(cls, v: Sequence[float] | FloatArray) -> Pose6:
+        """From ``[x, y, z, roll, pitch, yaw]``; angles wrapped."""
+        return cls(
+            float(v[0]),
+            float(v[1]),
+            float(v[2]),
+            float(wrap_angle(v[3])),
+            float(wrap_angle(v[4])),
+            float(wrap_angle(v[5])),
+        )
+
+    def vector(self) -> FloatArray:
+        """``[x, y, z, roll, pitch, yaw]``."""
+        return np.array([self.x, self.y, self.z, self.roll, self.pitch, self.yaw])
+
+    @property
+    def position(self) -> FloatArray:
+        """(x, y, z) in metres."""
+        return np.array([self.x, self.y, self.z])
+
+    @property
+    def r_wc(self) -> FloatArray:
+        """Camera-to-world rotation."""
+        return rpy_to_matrix(self.roll, self.pitch, self.yaw)
+
+
+@dataclass(frozen=True)
+class Resection:
+    """The solver's answer. ``ok`` False means no pose: ``reason`` says why."""
+
+    ok: bool
+    reason: str
+    pose: Pose6 | None = None
+    cov6: FloatArray | None = None  # x, y, z (m) and roll, pitch, yaw (rad), 6x6
+    ids: tuple[int, ...] = ()  # markers used (inliers)
+    rejected_ids: tuple[int, ...] = ()
+    rms_rad: float = math.nan  # RMS angular residual of the used corners
+    nfev: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def cov_xy_yaw(self) -> FloatArray | None:
+        """The EKF's block: x, y (m) and yaw (rad), 3x3."""
+        if self.cov6 is None:
+            return None
+        idx = np.array([0, 1, 5])
+        return np.asarray(self.cov6[np.ix_(idx, idx)])
+
+
+class _Problem:
+    """Corners of the selected observations with their world points and tangent bases."""
+
+    def __init__(self, obs: Sequence[Observation], marker_map: MarkerMap) -> None:
+        self.obs = list(obs)
+        world, meas = [], []
+        for ob in self.obs:
+            marker = marker_map.get(ob.id)
+            assert marker is not None
+            world.append(marker.corners())
+            meas.append(ob.corners)
+        self.world = np.concatenate(world)  # (4n, 3)
+        self.meas = np.concatenate(meas)
+        self.e1, self.e2 = tangent_basis(self.meas)
+
+    def residuals(self, p: FloatArray) -> FloatArray:
+        """Tangent-plane angular errors (rad): all e1 components, then all e2 components."""
+        r_wc = rpy_to_matrix(p[3], p[4], p[5])
+        d = (self.world - p[:3]) @ r_wc
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        diff = d - self.meas
+        return np.concatenate([np.sum(diff * self.e1, axis=1), np.sum(diff * self.e2, axis=1)])
+
+    def jacobian(self, p: FloatArray) -> FloatArray:
+        """Analytic d(residuals)/d[x, y, z, roll, pitch, yaw] (the solver calls it often)."""
+        roll, pitch, yaw = p[3], p[4], p[5]
+        rx, ry, rz = rot_x(roll), rot_y(pitch), rot_z(yaw)
+        r_wc = rz @ ry @ rx
+        dz = np.array(
+            [
+                [-math.sin(yaw), -math.cos(yaw), 0.0],
+                [math.cos(yaw), -math.sin(yaw), 0.0],
+                [0.0, 0.0, 0.0],
+            ]
+        )
+        dy = np.array(
+            [
+                [-math.sin(pitch), 0.0, math.cos(pitch)],
+                [0.0, 0.0, 0.0],
+                [-math.cos(pitch), 0.0, -math.sin(pitch)],
+            ]
+        )
+        dx = np.array(
+            [
+                [0.0, 0.0, 0.0],
+                [0.0, -math.sin(roll), -math.cos(roll)],
+                [0.0, math.cos(roll), -math.sin(roll)],
+            ]
+        )
+        v = self.world - p[:3]  # (N, 3) world offsets
+        d = v @ r_wc  # camera-frame offsets, row form of R^T v
+        norm = np.linalg.norm(d, axis=1, keepdims=True)
+        u = d / norm
+        # d/dp of d: position -> -R^T, angle k -> (dR/dk)^T v
+        dd = np.empty((len(v), 3, 6))
+        dd[:, :, 0:3] = -r_wc.T[None, :, :]
+        dd[:, :, 3] = v @ (rz @ ry @ dx)
+        dd[:, :, 4] = v @ (rz @ dy @ rx)
+        dd[:, :, 5] = v @ (dz @ ry @ rx)
+
+        # du = (I - u u^T) dd / |d|; project on e1, e2
+        def project(e: FloatArray) -> FloatArray:
+            eu = np.sum(e * u, axis=1, keepdims=True)
+            w = (e - eu * u) / norm  # (N, 3)
+            return np.einsum("ni,nij->nj", w, dd)
+
+        return np.concatenate([project(self.e1), project(self.e2)])
+
+    def per_marker_rms(self, p: FloatArray) -> FloatArray:
+        r = self.residuals(p)
+        n = len(self.obs)
+        sq = (r[: 4 * n] ** 2 + r[4 * n :] ** 2).reshape(n, 4)
+        return np.asarray(np.sqrt(sq.mean(axis=1)))
+
+
+def _level_hypotheses(
+    obs: Sequence[Observation], marker_map: MarkerMap, rng: np.random.Generator
+) -> FloatArray:
+    """Poses (K, 6) [x, y, z, 0, 0, yaw] from triples of distinct markers (linear, level)."""
+    centres = np.array([ob.center for ob in obs])
+    pts = np.array([marker_map.get(ob.id).center for ob in obs])  # type: ignore[union-attr]
+    b = centres[:, :2] / np.maximum(1e-12, np.linalg.norm(centres[:, :2], axis=1, keepdims=True))
+    rows = np.stack(
+        [
+            b[:, 0] * pts[:, 1] - b[:, 1] * pts[:, 0],
+            -b[:, 0] * pts[:, 0] - b[:, 1] * pts[:, 1],
+            -b[:, 1],
+            b[:, 0],
+        ],
+        axis=1,
+    )
+    triples = [
+        t for t in itertools.combinations(range(len(obs)), 3) if len({obs[i].id for i in t}) == 3
+    ]
+    if len(triples) > MAX_TRIPLES:
+        pick = rng.choice(len(triples), MAX_TRIPLES, replace=False)
+        triples = [triples[i] for i in pick]
+    if not triples:
+        return np.empty((0, 6))
+    idx = np.array(triples)
+    u = np.linalg.svd(rows[idx])[2][:, -1, :]  # null vectors, (K, 4)
+    scale = np.hypot(u[:, 0], u[:, 1])
+    good = scale > 1e-9
+    u, idx = u[good] / scale[good, None], idx[good]
+    c, s, tx, ty = u.T
+    cx, cy = -(c * tx - s * ty), -(s * tx + c * ty)
+    q = pts[idx, :2] - np.stack([cx, cy], axis=1)[:, None, :]  # (K, 3, 2)
+    fwd_x = c[:, None] * q[..., 0] + s[:, None] * q[..., 1]
+    fwd_y = -s[:, None] * q[..., 0] + c[:, None] * q[..., 1]
+    in_front = (fwd_x * b[idx, 0] + fwd_y * b[idx, 1] > 0).sum(axis=1)
+    flip = np.where(in_front < 2, -1.0, 1.0)  # -u: the same position, looking the other way
+    c, s = c * flip, s * flip
+    rho = np.hypot(pts[idx, 0] - cx[:, None], pts[idx, 1] - cy[:, None])
+    el = np.arctan2(centres[idx, 2], np.hypot(centres[idx, 0], centres[idx, 1]))
+    z = np.median(pts[idx, 2] - rho * np.tan(el), axis=1)
+    zeros = np.zeros_like(c)
+    return np.stack([cx, cy, z, zeros, zeros, np.arctan2(s, c)], axis=1)
+
+
+def _centre_errors(
+    hyps: FloatArray, obs: Sequence[Observation], marker_map: MarkerMap
+) -> FloatArray:
+    """Angle (rad) between predicted and measured centre directions, (K hypotheses, n obs)."""
+    pts = np.array([marker_map.get(ob.id).center for ob in obs])  # type: ignore[union-attr]
+    meas = np.array([ob.center for ob in obs])
+    hyps = np.atleast_2d(hyps)
+    cr, sr = np.cos(hyps[:, 3]), np.sin(hyps[:, 3])
+    cp, sp = np.cos(hyps[:, 4]), np.sin(hyps[:, 4])
+    cy, sy = np.cos(hyps[:, 5]), np.sin(hyps[:, 5])
+    r = np.empty((len(hyps), 3, 3))  # Rz(yaw) Ry(pitch) Rx(roll), batched
+    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = -sp, cp * sr, cp * cr
+    d = np.einsum("kni,kij->knj", pts[None, :, :] - hyps[:, None, :3], r)
+    cosang = np.sum(d * meas[None], axis=2) / np.linalg.norm(d, axis=2)
+    out = np.arccos(np.clip(cosang, -1.0, 1.0))
+    return out
+
+
+def _refine(
+    problem: _Problem, p0: FloatArray, method: str, f_scale: float
+) -> tuple[FloatArray, int]:
+    if method == "lsq":
+        res = least_squares(
+            problem.residuals,
+            p0,
+            jac=problem.jacobian,
+            method="trf",
+            loss="soft_l1",
+            f_scale=f_scale,
+            x_scale="jac",
+            max_nfev=100,
+        )
+        return np.asarray(res.x), int(res.nfev)
+
+    def cost(p: FloatArray) -> float:
+        z = (problem.residuals(p) / f_scale) ** 2
+        return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))  # the soft-L1 loss of lsq
+
+    def grad(p: FloatArray) -> FloatArray:
+        r = problem.residuals(p)
+        w = 2.0 / np.sqrt(1.0 + (r / f_scale) ** 2) / f_scale**2
+        return np.asarray(problem.jacobian(p).T @ (w * r))
+
+    scipy_method = {"bfgs": "BFGS", "lbfgsb": "L-BFGS-B"}[method]
+    opts = (
+        {"gtol": 1e-9, "maxiter": 500}
+        if method == "bfgs"
+        else {"ftol": 1e-15, "gtol": 1e-10, "maxiter": 500}
+    )
+    res = minimize(cost, p0, jac=grad, method=scipy_method, options=opts)
+    return np.asarray(res.x), int(res.nfev)
+
+
+def solve(
+    observations: Sequence[Observation],
+    marker_map: MarkerMap,
+    *,
+    method: str = "lsq",
+    initial: Pose6 | None = None,
+    min_markers: int = 3,
+    bearing_sigma_rad: float = math.radians(0.03),
+    outlier_gate_rad: float = math.radians(0.3),
+    seed: int = 0,
+) -> Resection:
+    """Pose from observations of map markers (see the module docstring).
+
+    ``initial``: a prior pose (last fix); it is one more hypothesis, never trusted blindly.
+    Raises ValueError for an unknown ``method``; everything else is a Resection.
+    """
+    if method not in SOLVERS:
+        raise ValueError(f"resection method {method!r}: use one of {SOLVERS}")
+    obs = [ob for ob in observations if marker_map.get(ob.id) is not None]
+    ids = sorted({ob.id for ob in obs})
+    if len(ids) < min_markers:
+        return Resection(
+            False, f"not enough markers: {len(ids)} seen {ids}, need {min_markers}", ids=tuple(ids)
+        )
+    rng = np.random.default_rng(seed)
+    hyps = _level_hypotheses(obs, marker_map, rng)
+    if initial is not None:
+        hyps = np.vstack([hyps, initial.vector()])
+    if len(hyps) == 0:
+        return Resection(
+            False, "no marker geometry to start from (markers in a line?)", ids=tuple(ids)
+        )
+    err = _centre_errors(hyps, obs, marker_map)  # (K, n)
+    # MSAC: inliers count (a duplicate id counts once); truncated error breaks ties.
+    id_index = np.array([ids.index(ob.id) for ob in obs])
+    inl = err < HYPOTHESIS_GATE_RAD
+    per_id = np.zeros((len(hyps), len(ids)), bool)
+    for j in range(len(obs)):
+        per_id[:, id_index[j]] |= inl[:, j]
+    score = per_id.sum(axis=1) - np.minimum(err, HYPOTHESIS_GATE_RAD).sum(axis=1) / (
+        HYPOTHESIS_GATE_RAD * (len(obs) + 1)
+    )
+    k_best = int(np.argmax(score))
+    best = hyps[k_best]
+    inliers = [ob for ob, ok in zip(obs, inl[k_best], strict=True) if ok]
+    f_scale = 3.0 * bearing_sigma_rad
+    p = best.copy()
+    nfev = 0
+    for _ in range(MAX_REJECT_ROUNDS + 1):
+        if len({ob.id for ob in inliers}) < min_markers:
+            break
+        problem = _Problem(inliers, marker_map)
+        p, n = _refine(problem, p, method, f_scale)
+        nfev += n
+        # Re-admit markers the level hypothesis misjudged (a tilted camera), drop bad ones.
+        everyone = _Problem(obs, marker_map)
+        rms = everyone.per_marker_rms(p)
+        keep = [ob for ob, e in zip(obs, rms, strict=True) if e <= outlier_gate_rad]
+        if {id(o) for o in keep} == {id(o) for o in inliers}:
+            break
+        inliers = keep
+    used = sorted({ob.id for ob in inliers})
+    rejected = sorted({ob.id for ob in obs} - set(used))
+    if len(used) < min_markers:
+        return Resection(
+            False,
+            f"inconsistent markers: only {len(used)} of {len(ids)} agree "
+            f"(rejected {rejected}), need {min_markers}",
+            ids=tuple(used),
+            rejected_ids=tuple(rejected),
+            nfev=nfev,
+        )
+    problem = _Problem(inliers, marker_map)
+    rms_all = problem.per_marker_rms(p)
+    if np.any(rms_all > outlier_gate_rad):
+        return Resection(
+            False,
+            "did not converge to a pose that explains the markers",
+            ids=tuple(used),
+            rejected_ids=tuple(rejected),
+            nfev=nfev,
+        )
+    r = problem.residuals(p)
+    jac = problem.jacobian(p)
+    dof = max(1, r.size - 6)
+    sigma2 = max(bearing_sigma_rad**2, float(r @ r) / dof)
+    try:
+        cov = sigma2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return Resection(
+            False,
+            "degenerate marker geometry (singular normal matrix)",
+            ids=tuple(used),
+            rejected_ids=tuple(rejected),
+            nfev=nfev,
+        )
+    cov = (cov + cov.T) / 2
+    pose = Pose6.from_vector(p)
+    room = marker_map.room
+    if room is not None:
+        m = POSITION_SANITY_MARGIN_M
+        if not (-m <= pose.x <= room.size_x_m + m and -m <= pose.y <= room.size_y_m + m):
+            return Resection(
+                False,
+                f"solution ({pose.x:.2f}, {pose.y:.2f}) m is outside the room",
+                ids=tuple(used),
+                rejected_ids=tuple(rejected),
+                nfev=nfev,
+            )
+    return Resection(
+        True,
+        "",
+        pose,
+        cov,
+        tuple(used),
+        tuple(rejected),
+        float(math.sqrt(float(r @ r) / (r.size / 2))),
+        nfev,
+    )
