@@ -24,15 +24,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import errno
 import logging
 import random
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from typing import Any
-
-import serial
-import serial_asyncio_fast
 
 from firmware_iface import codec
 from firmware_iface import messages as m
@@ -46,7 +42,8 @@ from firmware_iface.errors import (
     VersionMismatchError,
 )
 from firmware_iface.link_stats import LinkState, LinkStats
-from robotd.errors import DeviceNotFoundError, DevicePermissionError, HardwareError
+from firmware_iface.transport import LinkProtocol, TransportFactory, open_serial
+from robotd.errors import HardwareError
 
 log = logging.getLogger(__name__)
 
@@ -59,52 +56,6 @@ BACKOFF_MAX_S = 5.0  # robotd.const.MCU_RECONNECT_BACKOFF_MAX_S
 RX_QUEUE_LEN = 1024  # ~2 s of all telemetry; a stalled consumer loses the oldest
 TX_BUFFER_MAX_BYTES = 2048  # ~0.18 s at 115200 baud: beyond that, commands are stale
 CLOSE_WAIT_S = 1.0
-
-TransportFactory = Callable[
-    [asyncio.AbstractEventLoop, Callable[[], asyncio.Protocol], str, int],
-    Awaitable[tuple[asyncio.Transport, asyncio.Protocol]],
-]
-
-
-async def open_serial(
-    loop: asyncio.AbstractEventLoop,
-    protocol_factory: Callable[[], asyncio.Protocol],
-    port: str,
-    baud: int,
-) -> tuple[asyncio.Transport, asyncio.Protocol]:
-    """Default transport: pyserial-asyncio-fast on ``port`` (raw 8N1, no flow control)."""
-    try:
-        transport, protocol = await serial_asyncio_fast.create_serial_connection(
-            loop, protocol_factory, port, baudrate=baud
-        )
-    except serial.SerialException as err:
-        code = getattr(err, "errno", None)
-        if code == errno.ENOENT:
-            raise DeviceNotFoundError(
-                f"serial port {port} does not exist (MCU unplugged? udev rule missing?)"
-            ) from err
-        if code in (errno.EACCES, errno.EPERM):
-            raise DevicePermissionError(
-                f"no permission to open {port}: add the service user to group dialout"
-            ) from err
-        raise LinkError(f"cannot open serial port {port}: {err}") from err
-    ser: Any = transport.get_extra_info("serial")
-    if ser is not None:
-        ser.reset_input_buffer()  # stale bytes from before we opened are not telemetry
-    return transport, protocol
-
-
-class _Protocol(asyncio.Protocol):
-    def __init__(self, link: McuLink) -> None:
-        self.link = link
-        self.lost = asyncio.Event()
-
-    def data_received(self, data: bytes) -> None:
-        self.link._on_data(data)
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        self.lost.set()
-        self.link._on_lost(exc)
 
 
 class McuLink:
@@ -149,7 +100,7 @@ class McuLink:
         self._encoder = codec.FrameEncoder(version=version)
         self._queue: asyncio.Queue[m.Message | None] = asyncio.Queue(maxsize=rx_queue_len)
         self._transport: asyncio.Transport | None = None
-        self._proto: _Protocol | None = None
+        self._proto: LinkProtocol | None = None
         self._task: asyncio.Task[None] | None = None
         self._connected = asyncio.Event()
         self._closed = False
@@ -268,6 +219,20 @@ class McuLink:
             except LinkDownError:
                 return
 
+    async def ping(self, timeout_s: float = HANDSHAKE_TIMEOUT_S) -> float:
+        """One HEARTBEAT round trip now; returns the RTT in seconds.
+
+        Raises LinkDownError when not connected, TimeoutError without an answer.
+        """
+        if not self.connected:
+            raise LinkDownError(f"MCU link on {self.port} is {self.stats.state.value}")
+        token = self._rng.randrange(0, 0xFFFF_FFFF)
+        t0 = time.monotonic_ns()
+        self._ping_sent[token] = t0
+        self.stats.heartbeats_sent += 1
+        await self._request(m.Heartbeat(token=token), m.HeartbeatAck, token, timeout_s)
+        return (time.monotonic_ns() - t0) / 1e9
+
     def mcu_time_to_ns(self, mcu_time_us: int) -> int | None:
         """Host ``time.monotonic_ns()`` of an MCU timestamp (None until clock-synced)."""
         return self.clock.to_host_ns(mcu_time_us)
@@ -299,7 +264,7 @@ class McuLink:
     async def _connect_once(self) -> None:
         self.stats.state = LinkState.CONNECTING
         loop = asyncio.get_running_loop()
-        proto = _Protocol(self)
+        proto = LinkProtocol(self)
         self._decoder.reset()
         self._transport, _ = await self._factory(loop, lambda: proto, self.port, self.baud)
         self._proto = proto
@@ -351,16 +316,22 @@ class McuLink:
         if ack.watchdog_timeout_ms != self.config.watchdog_timeout_ms:
             log.warning("MCU clamped watchdog timeout to %d ms", ack.watchdog_timeout_ms)
 
-    async def _request(self, msg: m.Message, reply: type[m.Message], key: int | None) -> m.Message:
+    async def _request(
+        self,
+        msg: m.Message,
+        reply: type[m.Message],
+        key: int | None,
+        timeout_s: float | None = None,
+    ) -> m.Message:
         fut: asyncio.Future[m.Message] = asyncio.get_running_loop().create_future()
         self._waiters[(reply, key)] = fut
         try:
             self._write(msg)
-            return await asyncio.wait_for(fut, self.handshake_timeout_s)
+            return await asyncio.wait_for(fut, timeout_s or self.handshake_timeout_s)
         finally:
             self._waiters.pop((reply, key), None)
 
-    async def _connected_loop(self, proto: _Protocol) -> None:
+    async def _connected_loop(self, proto: LinkProtocol) -> None:
         while not proto.lost.is_set():
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(proto.lost.wait(), self.heartbeat_period_s)
@@ -436,6 +407,7 @@ class McuLink:
                 self.identity = msg
                 self._rebooted = True  # _connected_loop re-handshakes and re-pushes config
         elif isinstance(msg, m.HeartbeatAck):
+            key = msg.token
             sent = self._ping_sent.pop(msg.token, None)
             if sent is not None:
                 sample = self.clock.add_round_trip(sent, now_ns, msg.mcu_time_us)
