@@ -168,3 +168,15 @@ def test_two_renderers_with_one_seed_draw_identical_sequences(cfg):
             x, y, th, obstacles=[(3, 4, 0.25)], ball=(2, 2), rng=np.random.default_rng(int(x * 1e3))
         )
         assert np.array_equal(fa, fb)
+
+
+def test_pictures_for_the_docs(tmp_path):
+    from robotd.sim.pictures import make_pictures
+
+    paths = make_pictures(tmp_path)
+    assert sorted(p.name for p in paths) == [
+        "omni_match.png",
+        "omni_plain.png",
+        "omni_variations.png",
+    ]
+    assert cv2.imread(str(paths[0])).shape == (360, 640, 3)
