@@ -159,15 +159,23 @@ class OmniRenderer:
         )
         footprint = np.sqrt(np.maximum(radial, 1e-6) * self._ground / r_rows)
         level = np.clip(np.rint(np.log2(np.maximum(footprint, res) / res)), 0, MIP_LEVELS - 1)
-        self._bands: list[tuple[int, int, int, npt.NDArray[np.float32]]] = []
+        # Per band of rows with one mip level k: the samples' offsets from the camera in
+        # level-k texels, as P = d cos a and Q = d sin a; a frame rotates them by θ - 90°
+        # with two cv2.addWeighted passes (X = P cos c - Q sin c, Y = P sin c + Q cos c).
+        self._bands: list[
+            tuple[int, int, int, npt.NDArray[np.float32], npt.NDArray[np.float32]]
+        ] = []
+        cos_a, sin_a = np.cos(self._a)[None, :], np.sin(self._a)[None, :]
         j = 0
         while j < level.size:
             k = int(level[j])
             j1 = j
             while j1 < level.size and level[j1] == k:
                 j1 += 1
-            scaled = (self._ground[j:j1] / (res * 2**k)).astype(np.float32)[:, None]
-            self._bands.append((self._floor0 + j, self._floor0 + j1, k, scaled))
+            scaled = (self._ground[j:j1] / (res * 2**k))[:, None]
+            p_k = (scaled * cos_a).astype(np.float32)
+            q_k = (scaled * sin_a).astype(np.float32)
+            self._bands.append((self._floor0 + j, self._floor0 + j1, k, p_k, q_k))
             j = j1
         self._wall_k = (self._h_c / WALL_RES_Z_M / self._ground).astype(np.float32)[:, None]
         self._polar = np.zeros((self.n_rows, self.n_phi + 1, 3), dtype=np.uint8)
@@ -200,8 +208,10 @@ class OmniRenderer:
         outside = r > self.calib.mirror_radius_px + RIM_PX
         mx[outside] = -10.0  # BORDER_TRANSPARENT keeps the background there
         my[outside] = -10.0
-        self._cart_mx = mx.astype(np.float32)
-        self._cart_my = my.astype(np.float32)
+        # Fixed-point maps: remap's fastest form (1/32 px, ample for a fixed lookup).
+        self._cart_map1, self._cart_map2 = cv2.convertMaps(
+            mx.astype(np.float32), my.astype(np.float32), cv2.CV_16SC2
+        )
 
     def variant(self, index: int) -> SceneVariant:
         """Scene variant ``index`` (0 = the plain reference scene), drawn on first use."""
@@ -254,17 +264,14 @@ class OmniRenderer:
         polar = self._polar
         col0 = theta - math.pi / 2  # field direction of image direction a = 0 (image right)
         phi: FloatArray = np.add(self._a, col0, dtype=np.float64)
-        cos_p = np.cos(phi).astype(np.float32)[None, :]
-        sin_p = np.sin(phi).astype(np.float32)[None, :]
+        c0, s0 = math.cos(col0), math.sin(col0)
         ox0, oy0 = scene.origin
-        for j0, j1, k, scaled in self._bands:
+        for j0, j1, k, p_k, q_k in self._bands:
             scale = 1.0 / (scene.res_m * 2**k)
             off = 0.5 / 2**k - 0.5  # texel centres of a pyrDown level
             mx, my = self._mx[j0:j1], self._my[j0:j1]
-            np.multiply(scaled, cos_p, out=mx)
-            mx += np.float32((x - ox0) * scale + off)
-            np.multiply(scaled, sin_p, out=my)
-            my += np.float32((y - oy0) * scale + off)
+            cv2.addWeighted(p_k, c0, q_k, -s0, (x - ox0) * scale + off, dst=mx)
+            cv2.addWeighted(p_k, s0, q_k, c0, (y - oy0) * scale + off, dst=my)
             cv2.remap(
                 scene.floor[k], mx, my, cv2.INTER_LINEAR, dst=polar[j0:j1],
                 borderMode=cv2.BORDER_REPLICATE,
@@ -380,8 +387,8 @@ class OmniRenderer:
         if fu1 <= fu0 or fv1 <= fv0:
             return
         pu, pv = fu0 - u0, fv0 - v0
-        mx = self._cart_mx[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
-        my = self._cart_my[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
+        mx = self._cart_map1[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
+        my = self._cart_map2[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
         cv2.remap(
             self._polar, mx, my, cv2.INTER_LINEAR, dst=frame[fv0:fv1, fu0:fu1],
             borderMode=cv2.BORDER_TRANSPARENT,

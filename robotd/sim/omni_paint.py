@@ -99,8 +99,11 @@ def paint_cylinders(
         if s_lim is not None:
             hit &= d < s_lim[None, :]
         shade = 0.55 + 0.45 * np.cos(np.clip(delta / max(half, 1e-6), -1.0, 1.0) * (math.pi / 2))
-        colour = np.empty((*hit.shape, 3), dtype=np.uint8)
-        colour[:] = (np.asarray(cyl.side, np.float64)[None, :] * shade[:, None]).astype(np.uint8)
+        # Colours depend on the column (shading) and, for the band and the top, on the
+        # row too: paint the side everywhere it is hit, then the band and top over it.
+        layers = [
+            ((np.asarray(cyl.side, np.float64)[None, :] * shade[:, None]).astype(np.uint8), hit)
+        ]
         if cyl.band is not None or s_lim is not None:
             z = h_c * (1.0 - s_in[None, :] / d)  # height where the ray meets the side
             if cyl.band is not None:
@@ -108,17 +111,20 @@ def paint_cylinders(
                 band = (np.asarray(band_colour, np.float64)[None, :] * shade[:, None]).astype(
                     np.uint8
                 )
-                in_band = (z >= z_lo) & (z < z_hi)
-                np.copyto(colour, np.broadcast_to(band, colour.shape), where=in_band[..., None])
+                layers.append((band, hit & (z >= z_lo) & (z < z_hi)))
             if s_lim is not None:
-                colour[z >= cyl.height] = cyl.top
+                top = np.broadcast_to(np.asarray(cyl.top, np.uint8), (ks.size, 3))
+                layers.append((top, hit & (z >= cyl.height)))
         rows = slice(row0 + j_lo, row0 + j_hi)
         # Columns past the seam wrap to the start of the polar image.
         split = min(k1 + 1, n_phi) - k0
-        np.copyto(polar[rows, k0 : k0 + split], colour[:, :split], where=hit[:, :split, None])
-        if split < ks.size:
-            rest = ks.size - split
-            np.copyto(polar[rows, :rest], colour[:, split:], where=hit[:, split:, None])
+        for colour, mask in layers:
+            np.copyto(
+                polar[rows, k0 : k0 + split], colour[None, :split], where=mask[:, :split, None]
+            )
+            if split < ks.size:
+                rest = ks.size - split
+                np.copyto(polar[rows, :rest], colour[None, split:], where=mask[:, split:, None])
 
 
 @dataclass(frozen=True)
