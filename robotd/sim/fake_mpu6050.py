@@ -79,11 +79,27 @@ class RegisterWrite:
 Motion = tuple[Sequence[float], Sequence[float]]
 
 
+@dataclass(frozen=True)
+class ChipModel:
+    """The analog side (datasheet typicals); any field can be passed to :class:`FakeMPU6050`."""
+
+    bias_max_dps: float = 3.0  # initial zero-rate offset drawn within ± this (spec: ±20 °/s)
+    gyro_noise_dps_rt_hz: float = 0.005  # rate noise spectral density
+    bias_walk_dps_rt_s: float = 0.0006  # bias random walk (bias instability ~ 20 °/h)
+    bias_tempco_dps_per_c: float = 0.02
+    gyro_scale_error: float = 0.0
+    accel_noise_g_rt_hz: float = 0.0004
+    accel_bias_g: tuple[float, float, float] = (0.01, -0.02, 0.03)
+    internal_osc_error: float = 0.03  # sample clock error, CLKSEL = 0 (spec: -5..+5 % at 25 °C)
+    pll_osc_error: float = 0.002  # with a gyro PLL reference (spec: -1..+1 %)
+
+
 class FakeMPU6050:
     """An MPU6050 on an I2C bus, driven by :meth:`set_motion` (chip axes, SI units).
 
     ``clock`` returns ns (share a ``ManualClock.now_ns`` with the driver for simulated time).
-    Gyro bias defaults to a seeded value within ±``bias_max_dps`` per axis.
+    The gyro bias defaults to a seeded value within ±``bias_max_dps`` per axis; the other
+    keywords are :class:`ChipModel` fields (noise, drift, oscillator errors).
     """
 
     def __init__(
@@ -94,40 +110,21 @@ class FakeMPU6050:
         who_am_i: int = 0x68,
         clock: Callable[[], int] = time.monotonic_ns,
         gyro_bias_dps: Sequence[float] | None = None,
-        bias_max_dps: float = 3.0,
-        gyro_noise_dps_rt_hz: float = 0.005,  # datasheet rate noise spectral density
-        bias_walk_dps_rt_s: float = 0.0006,  # bias random walk (bias instability ~ 20 deg/h)
-        bias_tempco_dps_per_c: float = 0.02,
-        gyro_scale_error: float = 0.0,
-        accel_noise_g_rt_hz: float = 0.0004,
-        accel_bias_g: Sequence[float] = (0.01, -0.02, 0.03),
         temperature_c: float = 25.0,
-        internal_osc_error: float = 0.03,  # datasheet: -5..+5 % at 25 C with CLKSEL = 0
-        pll_osc_error: float = 0.002,  # and -1..+1 % with a gyro PLL reference
         reset_busy_s: float = 0.03,
+        **model: Any,
     ) -> None:
-        self.address = address
-        self.who_am_i = who_am_i
+        self.model = ChipModel(**model)  # TypeError names an unknown keyword
+        self.address, self.who_am_i, self.reset_busy_s = address, who_am_i, reset_busy_s
         self._clock = clock
         self._rng = np.random.default_rng(seed)
         self._err_rng = np.random.default_rng(seed + 7919)
-        self.gyro_bias_dps = np.asarray(
-            gyro_bias_dps
-            if gyro_bias_dps is not None
-            else self._rng.uniform(-bias_max_dps, bias_max_dps, 3),
-            dtype=np.float64,
+        bias_max = self.model.bias_max_dps
+        initial = (
+            self._rng.uniform(-bias_max, bias_max, 3) if gyro_bias_dps is None else gyro_bias_dps
         )
-        self.gyro_noise_dps_rt_hz = gyro_noise_dps_rt_hz
-        self.bias_walk_dps_rt_s = bias_walk_dps_rt_s
-        self.bias_tempco_dps_per_c = bias_tempco_dps_per_c
-        self.gyro_scale_error = gyro_scale_error
-        self.accel_noise_g_rt_hz = accel_noise_g_rt_hz
-        self.accel_bias_g = np.asarray(accel_bias_g, dtype=np.float64)
-        self.temperature_c = temperature_c
-        self._temp_ref_c = temperature_c
-        self.internal_osc_error = internal_osc_error
-        self.pll_osc_error = pll_osc_error
-        self.reset_busy_s = reset_busy_s
+        self.gyro_bias_dps = np.asarray(initial, dtype=np.float64)
+        self.temperature_c = self._temp_ref_c = temperature_c
         self._lock = threading.RLock()
         self._motion_fn: Callable[[int], Motion] | None = None
         self._gyro_rad_s = np.zeros(3)
@@ -226,7 +223,7 @@ class FakeMPU6050:
         return (
             self.gyro_bias_dps
             + self._bias_walk
-            + self.bias_tempco_dps_per_c * (self.temperature_c - self._temp_ref_c)
+            + self.model.bias_tempco_dps_per_c * (self.temperature_c - self._temp_ref_c)
         )
 
     def read_raw(self) -> tuple[tuple[int, int, int], tuple[int, int, int], int]:
@@ -384,7 +381,7 @@ class FakeMPU6050:
 
     def _period_ns(self) -> float:
         clksel = self._regs[PWR_MGMT_1] & 0x07
-        err = self.internal_osc_error if clksel == 0 else self.pll_osc_error
+        err = self.model.internal_osc_error if clksel == 0 else self.model.pll_osc_error
         return 1e9 * (1 + self._regs[SMPLRT_DIV]) / (self._base_rate_hz() * (1.0 + err))
 
     def _advance(self) -> None:
@@ -411,7 +408,9 @@ class FakeMPU6050:
             self._next_sample_ns += round(period)
 
     def _walk_bias(self, dt_s: float) -> None:
-        self._bias_walk += self.bias_walk_dps_rt_s * math.sqrt(dt_s) * self._rng.standard_normal(3)
+        self._bias_walk += (
+            self.model.bias_walk_dps_rt_s * math.sqrt(dt_s) * self._rng.standard_normal(3)
+        )
 
     def _noise_row(self) -> np.ndarray:
         if self._noise_i >= len(self._noise):
@@ -431,15 +430,15 @@ class FakeMPU6050:
             gyro, accel = self._gyro_rad_s, self._accel_m_s2
         z = self._noise_row()
         dt_s = period_ns / 1e9
-        self._bias_walk += self.bias_walk_dps_rt_s * math.sqrt(dt_s) * z[6:9]
-        g_sigma = self.gyro_noise_dps_rt_hz * math.sqrt(GYRO_BW_HZ[dlpf] * math.pi / 2)
-        a_sigma = self.accel_noise_g_rt_hz * math.sqrt(ACCEL_BW_HZ[dlpf] * math.pi / 2)
+        self._bias_walk += self.model.bias_walk_dps_rt_s * math.sqrt(dt_s) * z[6:9]
+        g_sigma = self.model.gyro_noise_dps_rt_hz * math.sqrt(GYRO_BW_HZ[dlpf] * math.pi / 2)
+        a_sigma = self.model.accel_noise_g_rt_hz * math.sqrt(ACCEL_BW_HZ[dlpf] * math.pi / 2)
         gyro_dps = (
-            np.degrees(gyro) * (1.0 + self.gyro_scale_error)
+            np.degrees(gyro) * (1.0 + self.model.gyro_scale_error)
             + self.true_gyro_bias_dps
             + g_sigma * z[0:3]
         )
-        accel_g = accel / GRAVITY_M_S2 + self.accel_bias_g + a_sigma * z[3:6]
+        accel_g = accel / GRAVITY_M_S2 + np.asarray(self.model.accel_bias_g) + a_sigma * z[3:6]
         g_lsb = GYRO_LSB_PER_DPS[(self._regs[GYRO_CONFIG] >> 3) & 3]
         a_lsb = ACCEL_LSB_PER_G[(self._regs[ACCEL_CONFIG] >> 3) & 3]
         acc = [_clip16(v * a_lsb) for v in accel_g]

@@ -141,7 +141,6 @@ async def test_sim_render_returning_garbage_fails_the_source() -> None:
 
 
 async def test_slow_consumer_gets_the_newest_frame_only() -> None:
-    clock = ManualClock()
     count = 0
 
     def render(t_ns: int) -> np.ndarray:
@@ -149,7 +148,7 @@ async def test_slow_consumer_gets_the_newest_frame_only() -> None:
         count += 1
         return np.zeros((H, W, 3), np.uint8)
 
-    async with SimFrameSource(render, fps=1000.0, clock=clock) as src:
+    async with SimFrameSource(render, fps=500.0) as src:
         first = await src.next_frame(2.0)
         await wait_until(lambda: src.stats["frames"] >= first.seq + 20)
         newest = await src.next_frame(1.0)

@@ -48,6 +48,7 @@ class Mpu6050Source(ImuSource):
         self._configured = False
         self._last_good_ns = 0
         self._backoff_s = REINIT_BACKOFF_MIN_S
+        self._retry_at_ns = 0  # configure again not before this (backoff)
         self.reinits = 0
         fifo_interval = 1.0 / driver.rate_hz
         self.poll_interval_s = (
@@ -68,12 +69,14 @@ class Mpu6050Source(ImuSource):
         """
         now = self.clock.now_ns()
         if not self._configured:
+            if now < self._retry_at_ns:
+                return 0
             try:
                 self.driver.configure()
             except I2cTransientError as err:
                 self._state = "failed" if self._ready.is_set() else self._state
                 self._transient(err)
-                self.clock.sleep(self._backoff_s)
+                self._retry_at_ns = self.clock.now_ns() + round(self._backoff_s * 1e9)
                 self._backoff_s = min(REINIT_BACKOFF_MAX_S, self._backoff_s * 2)
                 return 0
             self._configured = True

@@ -281,4 +281,4 @@ class ImuSource:
         return self
 
     async def __aexit__(self, *exc: Any) -> None:
-        self.close()
+        await asyncio.to_thread(self.close)  # joining a backend thread must not block the loop
