@@ -14,6 +14,7 @@ import pytest
 
 from robotd.errors import DeviceNotFoundError, DevicePermissionError
 from robotd.sensors.camera import CameraFormatError, V4l2FrameSource
+from robotd.sensors.camera.v4l2 import video_index
 
 
 def fourcc(code: str) -> float:
@@ -194,6 +195,34 @@ async def test_frozen_buffer_is_not_a_new_frame_and_triggers_reconnect(node: Pat
         assert src.state in ("stale", "reconnecting", "ok")
         again = await src.next_frame(3.0)  # from the reopened capture
         assert again.seq > first.seq and src.reconnects >= 1
+
+
+def test_video_index_resolves_udev_links(tmp_path: Path) -> None:
+    link = tmp_path / "robotd-camera"
+    link.symlink_to("/dev/video3")
+    assert video_index(str(link)) == 3
+    assert video_index("/dev/video12") == 12
+    assert video_index(str(tmp_path)) is None
+
+
+async def test_falls_back_to_the_index_when_a_build_cannot_open_by_name(
+    node: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import robotd.sensors.camera.v4l2 as v4l2
+
+    monkeypatch.setattr(v4l2, "video_index", lambda device: 7)
+    opened: list[object] = []
+
+    def index_only(dev, api: int) -> FakeV4l2Capture:
+        cap = FakeV4l2Capture(str(node), api)
+        cap.opened = isinstance(dev, int)  # this build refuses paths
+        opened.append(dev)
+        return cap
+
+    async with V4l2FrameSource(str(node), capture_factory=index_only) as src:
+        await src.next_frame(2.0)
+    assert opened == [str(node), 7]
+    assert FakeV4l2Capture.instances[0].released
 
 
 HW_DEVICE = os.environ.get("ROBOTD_TEST_CAMERA", "/dev/video0")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -42,7 +43,14 @@ FAILED_READS_BEFORE_RECONNECT = 5
 # Buffer timestamps older than this versus now are not on our clock (some drivers use REALTIME).
 TIMESTAMP_PLAUSIBLE_S = 1.0
 
-CaptureFactory = Callable[[str, int], Any]
+CaptureFactory = Callable[[Any, int], Any]  # (device path or index, API) -> capture
+
+
+def video_index(device: str) -> int | None:
+    """N for a node that is (or links to) /dev/videoN, else None."""
+    real = os.path.realpath(device)
+    m = re.fullmatch(r"/dev/video(\d+)", real)
+    return int(m.group(1)) if m else None
 
 
 def fourcc_to_str(code: float) -> str:
@@ -55,7 +63,8 @@ class V4l2FrameSource(FrameSource):
     """A V4L2 camera node (``/dev/videoN`` or a udev name like ``/dev/robotd-camera``).
 
     ``capture_factory(device, api)`` builds the capture (``cv2.VideoCapture`` by default;
-    tests inject a scriptable one).
+    tests inject a scriptable one); it is called with the path, and with the index N when
+    the path (a udev symlink) resolves to /dev/videoN but does not open by name.
     """
 
     name = "v4l2"
@@ -90,6 +99,12 @@ class V4l2FrameSource(FrameSource):
     def _open(self) -> None:
         check_node(self.device, "camera")  # on reconnect: wait for the node to come back
         cap = self._factory(self.device, cv2.CAP_V4L2)
+        index = video_index(self.device)
+        if not cap.isOpened() and index is not None:
+            # Some OpenCV builds open V4L2 only by index ("can't be used to capture by
+            # name"): resolve the udev name to /dev/videoN and try N.
+            cap.release()
+            cap = self._factory(index, cv2.CAP_V4L2)
         if not cap.isOpened():
             cap.release()
             raise HardwareError(
