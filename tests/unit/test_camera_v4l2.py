@@ -236,3 +236,31 @@ async def test_real_camera_delivers_frames() -> None:
     async with V4l2FrameSource(HW_DEVICE) as src:
         frame = await src.next_frame(5.0)
     assert frame.image.shape == (360, 640, 3)
+
+
+@pytest.mark.parametrize(
+    ("kind", "group", "hint"),
+    [
+        ("camera", "video", "v4l/by-id"),
+        ("i2c", "i2c", "modprobe i2c-dev"),
+        ("serial", "dialout", "serial/by-id"),
+    ],
+)
+def test_device_errors_name_the_group_and_the_fix(
+    tmp_path: Path, kind: str, group: str, hint: str
+) -> None:
+    import errno as errno_mod
+
+    from robotd.sensors.devices import error_from_oserror
+
+    missing = error_from_oserror(
+        str(tmp_path / "nope"), kind, FileNotFoundError(errno_mod.ENOENT, "x")
+    )
+    assert isinstance(missing, DeviceNotFoundError) and hint in str(missing)
+    denied = error_from_oserror(
+        str(tmp_path / "nope"), kind, PermissionError(errno_mod.EACCES, "x")
+    )
+    assert isinstance(denied, DevicePermissionError)
+    assert f"usermod -aG {group} $USER" in str(denied) and f"SupplementaryGroups={group}" in str(
+        denied
+    )
