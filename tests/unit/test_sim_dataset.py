@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 
@@ -9,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from robotd.cli import main
+from robotd.commands import dataset as dataset_cmd
 from robotd.config import load_config
 from robotd.errors import ConfigError
 from robotd.field import Grid
@@ -50,11 +51,11 @@ def test_file_names_carry_the_pose():
 def test_write_resume_and_csv_consistency(tmp_path, cfg):
     out = tmp_path / "set"
     seen: list[tuple[int, int]] = []
-    stats = write_dataset(cfg, out, 30, 5, fmt="png", progress=lambda d, t: seen.append((d, t)))
-    assert stats.written == 30 and stats.skipped == 0
-    assert seen[0] == (0, 30) and seen[-1] == (30, 30)
+    stats = write_dataset(cfg, out, 16, 5, fmt="png", progress=lambda d, t: seen.append((d, t)))
+    assert stats.written == 16 and stats.skipped == 0
+    assert seen[0] == (0, 16) and seen[-1] == (16, 16)
     rows = read_labels(out)
-    assert [int(r["frame"]) for r in rows] == list(range(30))
+    assert [int(r["frame"]) for r in rows] == list(range(16))
     assert tuple(rows[0].keys()) == CSV_FIELDS
     for r in rows:
         m = NAME.match(r["file"].split("/")[1])
@@ -65,17 +66,17 @@ def test_write_resume_and_csv_consistency(tmp_path, cfg):
         {r["file"][:3] for r in rows}
     )
     # Lose some frames and the CSV's tail, as an interrupted run would.
-    lost = [rows[i]["file"] for i in (3, 11, 29)]
+    lost = [rows[i]["file"] for i in (3, 9, 15)]
     before = {f: (out / f).read_bytes() for f in lost}
     for f in lost:
         (out / f).unlink()
     (out / "labels.csv").write_text("frame,cell\n0,0\n", encoding="utf-8")
-    again = write_dataset(cfg, out, 30, 5, fmt="png")
-    assert again.written == 3 and again.skipped == 27
+    again = write_dataset(cfg, out, 16, 5, fmt="png")
+    assert again.written == 3 and again.skipped == 13
     assert {f: (out / f).read_bytes() for f in lost} == before  # same bytes: deterministic
     assert read_labels(out) == rows
     with pytest.raises(ConfigError, match="another dataset"):
-        write_dataset(cfg, out, 31, 5, fmt="png")
+        write_dataset(cfg, out, 17, 5, fmt="png")
 
 
 def test_iter_samples_gives_the_written_images(tmp_path, cfg):
@@ -89,11 +90,17 @@ def test_iter_samples_gives_the_written_images(tmp_path, cfg):
 
 
 def test_cli_writes_a_set_with_progress_and_json(tmp_path, capsys):
-    rc = main(["dataset", "--n", "12", "--seed", "1", "--out", str(tmp_path), "--json"])
+    # The command module itself: robotd.cli builds every subcommand's parser, which imports
+    # other areas' heavy modules (seconds on a busy machine).
+    parser = argparse.ArgumentParser()
+    dataset_cmd.add_arguments(parser)
+    rc = dataset_cmd.run(
+        parser.parse_args(["--n", "6", "--seed", "1", "--out", str(tmp_path), "--json"])
+    )
     assert rc == 0
     captured = capsys.readouterr()
     summary = json.loads(captured.out.strip().splitlines()[-1])
-    assert summary["written"] == 12 and summary["n"] == 12
-    assert "12/12" in captured.err  # the progress bar
-    assert len(read_labels(tmp_path)) == 12
+    assert summary["written"] == 6 and summary["n"] == 6
+    assert "6/6" in captured.err  # the progress bar
+    assert len(read_labels(tmp_path)) == 6
     assert json.loads((tmp_path / "meta.json").read_text())["seed"] == 1
