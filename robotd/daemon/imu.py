@@ -19,6 +19,7 @@ import math
 from typing import TYPE_CHECKING, Any, Final
 
 from robotd.config import Config
+from robotd.daemon.supervisor import raise_if_cancelling
 from robotd.errors import SensorTimeoutError
 from robotd.sensors import open_imu
 
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+BATCH_YIELD: Final = 20  # samples applied between yields to the loop (~2 ms of EKF work)
 SAMPLE_TIMEOUT_S: Final = 0.25  # no gyro this long: the IMU is failed (DESIGN.md 8)
 STATES: Final = {"ok": "ok", "degraded": "degraded", "calibrating": "degraded",
                  "starting": "degraded"}  # fmt: skip
@@ -62,6 +64,7 @@ class ImuTask:
         source.start()
         ekf, gate = self.daemon.ekf, self.daemon.motion.gate
         while True:
+            raise_if_cancelling()
             try:
                 sample = await source.get(SAMPLE_TIMEOUT_S)
             except SensorTimeoutError as err:
@@ -72,8 +75,10 @@ class ImuTask:
                     comp.fault("sample_timeouts")
                 continue
             batch = [sample, *source.drain()]
-            for s in batch:
+            for i, s in enumerate(batch):
                 ekf.update_gyro(s.t_ns, s.rate_rad_s, s.heading_rad)
+                if i % BATCH_YIELD == BATCH_YIELD - 1:
+                    await asyncio.sleep(0)  # a backlog after a stall must not hog the loop
             gate.sensor_seen("gyro", batch[-1].t_ns)
             self.samples += len(batch)
             comp.tick("samples", len(batch))

@@ -28,6 +28,7 @@ from firmware_iface import messages as m
 from firmware_iface.errors import LinkDownError
 from firmware_iface.link import McuLink
 from robotd.config import Config
+from robotd.daemon.supervisor import raise_if_cancelling
 
 if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
@@ -84,6 +85,7 @@ class McuBridge:
             was_up = False
             try:
                 while True:
+                    raise_if_cancelling()
                     try:
                         msg = await link.recv(timeout_s=RECV_TIMEOUT_S)
                     except TimeoutError:

@@ -59,6 +59,7 @@ class Motion:
             self.gate.clear_estop(now)
         self.gate.start(now)
         self.stop_reason = None
+        self.last_gate_reason = None
 
     def stop(self, reason: str = "stop command") -> None:
         """Stop now and refuse motion until the next start."""

@@ -38,6 +38,7 @@ from robotd.daemon.motion import Motion
 from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.supervisor import Supervisor
 from robotd.daemon.vision import VisionTask
+from robotd.fusion.ekf import PoseEkf
 from robotd.net.commands import CommandServer
 from robotd.net.publisher import Publisher
 from robotd.net.schema import (
@@ -81,8 +82,6 @@ class Daemon:
         notifier: SdNotifier | None = None,
         context: zmq.asyncio.Context | None = None,
     ) -> None:
-        from robotd.fusion.ekf import PoseEkf  # the daemon depends on all; import late
-
         self.cfg = cfg
         self.sim = sim
         self.notifier = notifier or SdNotifier()
@@ -128,7 +127,7 @@ class Daemon:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         if self.sim is not None:
             await self.sim.start()
-        self.vision.check_model()  # sets vision health; raises ModelError only if required
+        await self.vision.check_model()  # a missing model degrades health, never stops us
         sup = self.supervisor
         sup.start("mcu", self.mcu.run)
         sup.start("imu", self.imu.run)

@@ -24,6 +24,7 @@ from robotd.daemon.health import Health
 log = logging.getLogger(__name__)
 
 HEALTHY_RUN_S: Final = 30.0  # a run this long resets the backoff
+STOP_RECANCEL_S: Final = 0.5
 
 TaskFactory = Callable[[], Awaitable[None]]
 
@@ -124,12 +125,30 @@ class Supervisor:
             log.exception("on_failure handler raised for task %s", name)
 
     async def stop(self) -> None:
-        """Cancel every task and wait for them to end (idempotent)."""
-        tasks = [e.task for e in self.tasks.values() if e.task is not None and not e.task.done()]
-        for task in tasks:
-            task.cancel()
-        if tasks:
-            await asyncio.gather(*tasks, return_exceptions=True)
+        """Cancel every task and wait for them to end (idempotent).
+
+        Cancels again until each task ends: Python 3.11's ``asyncio.wait_for`` can swallow
+        a cancellation that lands as its inner future completes (fixed in 3.12), and a
+        task that lost one would otherwise keep the daemon from ever stopping.
+        """
+        pending = {e.task for e in self.tasks.values() if e.task is not None and not e.task.done()}
+        while pending:
+            for task in pending:
+                task.cancel()
+            _done, pending = await asyncio.wait(pending, timeout=STOP_RECANCEL_S)
+            if pending:
+                log.warning("tasks still running after cancel: %s", [t.get_name() for t in pending])
+
+
+def raise_if_cancelling() -> None:
+    """Raise CancelledError if the current task was asked to stop (see :meth:`Supervisor.stop`).
+
+    Loops that await ``wait_for``-based calls call this each turn, so a swallowed
+    cancellation still ends them.
+    """
+    task = asyncio.current_task()
+    if task is not None and task.cancelling():
+        raise asyncio.CancelledError
 
 
 def _is_expected(err: BaseException) -> bool:

@@ -23,6 +23,7 @@ import time
 from typing import TYPE_CHECKING, Any, Final
 
 from robotd.config import Config
+from robotd.daemon.supervisor import raise_if_cancelling
 from robotd.errors import HardwareError, ModelError, SensorTimeoutError
 from robotd.net.schema import SCHEMA_VERSION, TOPIC_CNN
 
@@ -82,13 +83,13 @@ class VisionTask:
         self.accepted = 0
         self._next_model_try = 0.0
 
-    def check_model(self) -> None:
-        """Load the model now (at start) and report on health; never raises."""
+    async def check_model(self) -> None:
+        """Load the model now (at start, off the loop) and report on health; never raises."""
         comp = self.daemon.health.component("vision")
         if not self.enabled:
             comp.ok()
             return
-        self._load_model()
+        await asyncio.to_thread(self._load_model)
         if self.localizer is None:
             comp.failed(self.problem or "model not loaded")
             log.error("vision off: %s", self.problem)
@@ -120,6 +121,7 @@ class VisionTask:
         timeout = max(2.0 * self.cfg.camera.max_frame_age_s, 2.0 / self.cfg.camera.fps)
         try:
             while True:
+                raise_if_cancelling()
                 try:
                     frame = await camera.next_frame(timeout_s=timeout)
                 except SensorTimeoutError as err:
