@@ -32,8 +32,11 @@ STOP_TIMEOUT_S = 5.0
 class RobotdProcess:
     """A running ``python -m robotd.cli ARGS``; ``lines`` collects its stdout."""
 
-    def __init__(self, proc: asyncio.subprocess.Process) -> None:
+    def __init__(
+        self, proc: asyncio.subprocess.Process, stop_timeout_s: float = STOP_TIMEOUT_S
+    ) -> None:
         self.proc = proc
+        self.stop_timeout_s = stop_timeout_s
         self.lines: list[str] = []
         self.on_line: Callable[[str], None] | None = None
         self._reader: asyncio.Task[None] | None = None
@@ -76,11 +79,11 @@ class RobotdProcess:
         self._reader = asyncio.create_task(read())
 
     async def stop(self) -> int:
-        """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; returns the exit status."""
+        """SIGTERM, then SIGKILL after ``stop_timeout_s``; returns the exit status."""
         if self.proc.returncode is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
-                await asyncio.wait_for(self.proc.wait(), STOP_TIMEOUT_S)
+                await asyncio.wait_for(self.proc.wait(), self.stop_timeout_s)
             except TimeoutError:
                 self.proc.kill()
                 await self.proc.wait()
@@ -122,9 +125,12 @@ async def spawn(module: str, *args: str, env: dict[str, str] | None = None) -> R
 
 
 @contextlib.asynccontextmanager
-async def robotd(*args: str, env: dict[str, str] | None = None) -> AsyncIterator[RobotdProcess]:
+async def robotd(
+    *args: str, env: dict[str, str] | None = None, stop_timeout_s: float = STOP_TIMEOUT_S
+) -> AsyncIterator[RobotdProcess]:
     """Start ``robotd ARGS`` from this checkout; always stopped on exit."""
     p = await spawn("robotd.cli", *args, env=env)
+    p.stop_timeout_s = stop_timeout_s
     try:
         yield p
     finally:

@@ -15,7 +15,7 @@
   let ws = null;
   let nextId = 1;
   let selected = null;
-  let gotoArmed = false;
+  let picking = null; // "goto" or "set_pose" while the next click on the map is for it
   let backoff = RECONNECT_MIN_MS;
 
   function setConn(state, text) {
@@ -43,7 +43,7 @@
     const l = links.get(id);
     $("sel-name").textContent = l ? `→ ${l.name || l.pub}` : "(pick a robot)";
     $("sel-name").className = l ? "" : "muted";
-    for (const b of ["btn-start", "btn-stop", "btn-rate", "btn-goto", "btn-heading"]) $(b).disabled = !l;
+    for (const b of ["btn-start", "btn-stop", "btn-rate", "btn-goto", "btn-place", "btn-heading"]) $(b).disabled = !l;
   }
   panel.onSelect = select;
 
@@ -158,17 +158,23 @@
     send({ cmd: "set_rate", hz: 1 / interval });
   };
 
-  function armGoto(on) {
-    gotoArmed = on;
-    $("btn-goto").classList.toggle("armed", on);
-    $("map-hint").hidden = !on;
-    $("map-hint").textContent = "click the goal on the map (drag to set the heading; Esc cancels)";
-    if (!on) view.drag = null;
+  const PICK_HINTS = {
+    goto: "click the goal on the map (drag to set the heading; Esc cancels)",
+    set_pose: "click where the robot stands (drag to set its heading; Esc cancels)",
+  };
+  function armPick(mode) {
+    picking = mode;
+    $("btn-goto").classList.toggle("armed", mode === "goto");
+    $("btn-place").classList.toggle("armed", mode === "set_pose");
+    $("map-hint").hidden = mode === null;
+    $("map-hint").textContent = mode ? PICK_HINTS[mode] : "";
+    if (mode === null) view.drag = null;
     view.dirty = true;
   }
-  $("btn-goto").onclick = () => armGoto(!gotoArmed);
+  $("btn-goto").onclick = () => armPick(picking === "goto" ? null : "goto");
+  $("btn-place").onclick = () => armPick(picking === "set_pose" ? null : "set_pose");
   document.addEventListener("keydown", (e) => {
-    if (e.key === "Escape") armGoto(false);
+    if (e.key === "Escape") armPick(null);
   });
   $("show-cells").onchange = (e) => {
     view.showCells = e.target.checked;
@@ -186,7 +192,7 @@
     return [e.clientX - rect.left, e.clientY - rect.top];
   }
   canvas.addEventListener("mousedown", (e) => {
-    if (!gotoArmed) return;
+    if (picking === null) return;
     const [px, py] = canvasXY(e);
     const [x, y] = view.toWorld(px, py);
     const r = selected !== null ? view.robots.get(selected) : null;
@@ -207,10 +213,16 @@
   canvas.addEventListener("mouseup", () => {
     if (!press || !view.drag) return;
     const g = view.drag;
+    const mode = picking;
     press = null;
-    armGoto(false);
-    const cmd = { cmd: "goto", x: g.x, y: g.y };
+    armPick(null);
+    const cmd = { cmd: mode, x: g.x, y: g.y };
     if (g.theta !== null) cmd.theta = g.theta;
+    else if (mode === "set_pose") {
+      // set_pose needs a heading: without a drag, keep the one the robot believes
+      const r = view.robots.get(selected);
+      cmd.theta = r && r.pose ? r.pose.theta : Math.PI / 2;
+    }
     send(cmd);
   });
 

@@ -5,6 +5,12 @@
 
 (function () {
   const MAX_LOG = 200;
+  const MAX_STATUS_CHARS = 110; // the whole text is in the tooltip
+  const MAX_FIGURES_CHARS = 90;
+
+  function clip(text, n) {
+    return text.length > n ? `${text.slice(0, n - 1)}…` : text;
+  }
 
   function el(tag, attrs, ...children) {
     const e = document.createElement(tag);
@@ -64,8 +70,10 @@
     const m = health && health.motion;
     if (!m) return { text: "", cls: "" };
     const rate = typeof m.pose_rate_hz === "number" ? ` · pose every ${fmt(1 / m.pose_rate_hz, 3)} s (${num(m.pose_rate_hz)} Hz)` : "";
-    if (m.enabled) return { text: `motion on · ${m.mode}${rate}`, cls: "" };
-    return { text: `motion off${m.stop_reason ? ": " + m.stop_reason : ""}${rate}`, cls: "muted" };
+    if (!m.enabled) return { text: `motion off${m.stop_reason ? ": " + m.stop_reason : ""}${rate}`, cls: "muted" };
+    // started, but the safety gate may still hold the motors: the operator must see why
+    if (m.stop_reason) return { text: `motion on · ${m.mode} · held: ${m.stop_reason}${rate}`, cls: "warn" };
+    return { text: `motion on · ${m.mode}${rate}`, cls: "" };
   }
 
   function statusText(link) {
@@ -129,7 +137,10 @@
       c.status.className = `status ${st.cls}`;
       c.endpoint.textContent = `pose ${link.pub} · commands ${link.cmd}`;
       const h = link.health;
-      c.summary.textContent = h ? `${h.state}: ${h.status || ""}` : "no health report yet";
+      // the status line already starts with the overall state (systemd's STATUS= line)
+      const status = h ? String(h.status || h.state) : "no health report yet";
+      c.summary.textContent = clip(status, MAX_STATUS_CHARS);
+      c.summary.title = status;
       c.summary.className = `summary ${h && h.state !== "ok" ? "warn" : "muted"}`;
       const mt = motionText(h);
       c.motion2.textContent = mt.text;
@@ -138,7 +149,7 @@
       c.health.replaceChildren(
         ...rows.map((r) =>
           el("tr", {}, el("td", {}, r.name), el("td", {}, el("span", { class: `badge ${r.state}` }, r.state)),
-            el("td", { class: "muted" }, r.figures)),
+            el("td", { class: "muted", title: r.figures }, clip(r.figures, MAX_FIGURES_CHARS))),
         ),
       );
     }
