@@ -182,6 +182,7 @@ class OmniRenderer:
         self._mx = np.empty((self.n_rows, self.n_phi + 1), dtype=np.float32)
         self._my = np.empty_like(self._mx)
         self._build_cartesian_map()
+        self._blur_cols = slice(0, self.width)
         sigmas = [s for s in NOISE_SIGMAS if s <= cfg.sim.noise_sigma_max] or [
             cfg.sim.noise_sigma_max
         ]
@@ -386,6 +387,7 @@ class OmniRenderer:
         fu1, fv1 = min(u0 + size, self.width), min(v0 + size, self.height)
         if fu1 <= fu0 or fv1 <= fv0:
             return
+        self._blur_cols = slice(max(fu0 - 4, 0), min(fu1 + 4, self.width))
         pu, pv = fu0 - u0, fv0 - v0
         mx = self._cart_map1[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
         my = self._cart_map2[pv : pv + fv1 - fv0, pu : pu + fu1 - fu0]
@@ -413,6 +415,8 @@ class OmniRenderer:
         cv2.LUT(frame, lut, dst=frame)
         if light.blur_sigma > 0:
             k = 3 if light.blur_sigma < 0.8 else 5
-            cv2.GaussianBlur(frame, (k, k), light.blur_sigma, dst=frame)
+            # Only around the mirror image: outside it is the dark, smooth tube.
+            roi = frame[:, self._blur_cols]
+            cv2.GaussianBlur(roi, (k, k), light.blur_sigma, dst=roi)
         if self.cfg.sim.noise_sigma_max > 0 and light.noise_level >= 0:
             self._noise.apply(frame, min(light.noise_level, len(self._noise.sigmas) - 1), rng)
