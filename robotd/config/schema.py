@@ -147,6 +147,7 @@ class MarkersSection:
     tracking: bool = opt(True, doc="look near the predicted bearings after a fix")
     track_margin_deg: float = opt(3.0, min=0.0, max=30.0, doc="patch margin for prediction error")
     full_search_every: int = opt(0, min=0, doc="force a ring search every N frames; 0 = on loss")
+    opencv_threads: int = opt(1, min=0, max=64, doc="cv2.setNumThreads (process-wide); 0 = keep")
 
 
 @dataclass(frozen=True)

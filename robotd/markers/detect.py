@@ -39,7 +39,7 @@ from robotd.markers.geometry import (
     vector_to_bearing,
 )
 from robotd.markers.map import Marker, MarkerMap
-from robotd.markers.refine import refine_quad
+from robotd.markers.refine import diagonal_centre, refine_corners
 
 EDGE_MARGIN_PX = 2.0  # a quad touching the view border may be a cut marker: not trusted
 DUPLICATE_SEPARATION = 2.0  # same id this many marker sizes apart = two physical things
@@ -141,6 +141,7 @@ class MarkerDetector:
         self._detector = make_detector(marker_map.dictionary, refine=refine)
         self._cells = self._detector.getDictionary().markerSize + 2
         self.edge_refine = edge_refine
+        self.refine_failures = 0  # markers whose edges could not be fitted (kept ArUco's)
         self.ring = list(ring) if ring is not None else ring_views(eq_width)
         self._ring_maps = [equirect_maps(v, eq_width, eq_height) for v in self.ring]
         self.native_f = eq_width / (2 * math.pi)
@@ -180,10 +181,6 @@ class MarkerDetector:
                 or q[:, 1].max() > view.height - 1 - m
             ):
                 continue
-            if self.edge_refine:
-                better = refine_quad(img, q, self._cells)
-                if better is not None:
-                    q = better
             centre = _diagonal_intersection(q)
             rays = pinhole_pixel_to_ray(
                 np.vstack([q, centre]), view.width, view.height, view.focal_px, view.r_cv
@@ -199,7 +196,7 @@ class MarkerDetector:
         for view, maps in zip(self.ring, self._ring_maps, strict=True):
             for ob in self._detect_view(gray, view, maps):
                 found.append((float(angle_between(ob.center, view.axis)), ob))
-        return _dedupe(found)
+        return self._refined(gray, _dedupe(found))
 
     def track(
         self, frame: np.ndarray, predictions: Iterable[tuple[Marker, FloatArray, float]]
@@ -218,7 +215,19 @@ class MarkerDetector:
             for ob in self._detect_view(frame, view, maps):
                 if ob.id == marker.id:
                     found.append((float(angle_between(ob.center, view.axis)), ob))
-        return _dedupe(found)
+        return self._refined(frame, _dedupe(found))
+
+    def _refined(self, src: np.ndarray, obs: list[Observation]) -> list[Observation]:
+        """Corners re-fitted from the edges on the sphere (refine.py); ArUco's where that
+        fails (their sub-pixel refinement, biased inwards by a fraction of a pixel)."""
+        if not self.edge_refine or not obs:
+            return obs
+        corners, ok = refine_corners(src, np.stack([o.corners for o in obs]), self._cells)
+        self.refine_failures += int(np.sum(~ok))
+        centres = diagonal_centre(corners)
+        return [
+            Observation(o.id, corners[i], centres[i], o.view, o.side_px) for i, o in enumerate(obs)
+        ]
 
     def _patch(
         self, az: float, el: float, half_rad: float, marker_id: int
@@ -251,9 +260,7 @@ class MarkerDetector:
             )
             self._patch_maps[key] = canon
         shift = np.float32(-az * self.eq_width / (2 * math.pi))
-        u = canon[0] + shift
-        u = np.where(u < -0.5, u + self.eq_width, u)
-        u = np.where(u >= self.eq_width - 0.5, u - self.eq_width, u).astype(np.float32)
+        u = canon[0] + shift  # off the image's ends is fine: BORDER_WRAP wraps any offset
         view = View(f"track{marker_id}", size_px, size_px, f, look_at_rotation(az, el_q))
         return view, (u, canon[1])
 

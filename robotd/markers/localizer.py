@@ -107,8 +107,18 @@ class MarkerLocalizer:
 
     @classmethod
     def from_config(cls, cfg: Config) -> MarkerLocalizer:
-        """Build from ``cfg.markers``; raises ConfigError for a bad or missing map file."""
+        """Build from ``cfg.markers``; raises ConfigError for a bad or missing map file.
+
+        ``markers.opencv_threads`` > 0 sets OpenCV's worker threads for the whole process:
+        the views are small, and on a loaded 2-core NUC OpenCV's own thread pool makes each
+        remap and detection wait for a core (measured: 24 ms per tracked frame with 1
+        thread, 57 ms with 2, under load). The rest of the daemon runs alongside anyway.
+        """
         m = cfg.markers
+        if m.opencv_threads > 0:
+            import cv2
+
+            cv2.setNumThreads(m.opencv_threads)
         return cls(
             load_marker_map(resolve_map_path(m.map_file)),
             width=m.equirect_width,
