@@ -17,8 +17,8 @@ from tests.browser import processes
 from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
 from tests.browser.test_monitor_sim import pick_on_map
 
-WAYPOINTS_M = ((4.8, 6.5), (4.5, 2.5), (2.2, 3.0))
-LEG_S = 2.2
+# (x m, y m, seconds to drive before the next goal); the photo is taken mid-way on the last
+WAYPOINTS = ((4.8, 6.5, 2.2), (4.5, 2.5, 2.2), (1.6, 3.2, 0.9))
 
 
 async def shoot(out: str) -> None:
@@ -50,9 +50,9 @@ async def shoot(out: str) -> None:
             await asyncio.sleep(2.0)  # gyro calibration
             await pick_on_map(page, "#btn-place", 3.375, 4.5, math.pi / 2)
             await page.click("#btn-start")
-            for x, y in WAYPOINTS_M:
+            for x, y, drive_s in WAYPOINTS:
                 await pick_on_map(page, "#btn-goto", x, y, None)
-                await asyncio.sleep(LEG_S)
+                await asyncio.sleep(drive_s)
             await page.screenshot(path=out)
             await ctx.close()
 
