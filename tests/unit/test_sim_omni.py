@@ -180,3 +180,25 @@ def test_pictures_for_the_docs(tmp_path):
         "omni_variations.png",
     ]
     assert cv2.imread(str(paths[0])).shape == (360, 640, 3)
+
+
+def test_configured_centre_offset_moves_the_mirror_image():
+    cfg = load_config(env={}, overrides=["omni.center_offset_px=[6.0, -4.0]"])
+    r = OmniRenderer(cfg, seed=0)
+    assert r.center == (319.5 + 6.0, 179.5 - 4.0)
+    cx, cy = r.field.center
+    img = r.render(cx, cy, 1.0, randomize=False)
+    target = r.calib.ground_to_radius(1.0)
+    rr, red = _profile(img, r.center, 0.3, target - 10, target + 10)
+    rise, fall = _white_run(rr, red, level=(52 + 235) / 2)
+    assert (rise + fall) / 2 == pytest.approx(target, abs=1.0)
+
+
+def test_fixed_variant_and_lighting(renderer):
+    from robotd.sim.omni_paint import Lighting
+
+    dark = renderer.render(2, 3, 0, variant=2, lighting=Lighting(gain=0.7, noise_level=-1))
+    bright = renderer.render(2, 3, 0, variant=2, lighting=Lighting(gain=1.3, noise_level=-1))
+    assert bright.mean() > dark.mean() + 10
+    with pytest.raises(ValueError, match="scene variant"):
+        renderer.render(2, 3, 0, variant=99)
