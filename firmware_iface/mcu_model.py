@@ -355,7 +355,8 @@ class McuModel:
         if self.last_cmd_t_s is None:
             age_ms = 0xFFFF
         else:
-            age_ms = min(0xFFFF, int((self.t_s - self.last_cmd_t_s) * 1000))
+            # +1e-6: a deadline computed in floats lands a hair before the exact ms.
+            age_ms = min(0xFFFF, int((self.t_s - self.last_cmd_t_s) * 1000 + 1e-6))
         return m.Status(
             mcu_time_us=self.mcu_time_us,
             battery_mv=max(0, min(0xFFFF, int(self.battery_v * 1000))),

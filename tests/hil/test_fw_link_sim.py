@@ -25,12 +25,27 @@ class FakeImu:
 
 
 @contextlib.asynccontextmanager
+async def running_sim(**sim_kw) -> AsyncIterator[SimulatedMcu]:
+    """The simulator started and closed off the loop (thread start/join may take a while
+    on a loaded machine), as the daemon does it."""
+    mcu = SimulatedMcu(**sim_kw)
+    await asyncio.to_thread(mcu.start)
+    try:
+        yield mcu
+    finally:
+        await asyncio.to_thread(mcu.close)
+
+
+@contextlib.asynccontextmanager
 async def linked(**sim_kw) -> AsyncIterator[tuple[SimulatedMcu, McuLink]]:
     link_kw = sim_kw.pop("link_kw", {})
-    with SimulatedMcu(**sim_kw) as mcu:
-        async with McuLink(mcu.port_path, config=m.SetConfig(), **{**FAST, **link_kw}) as link:
-            await link.wait_connected(3.0)
-            yield mcu, link
+    kw = {**FAST, **link_kw}
+    async with (
+        running_sim(**sim_kw) as mcu,
+        McuLink(mcu.port_path, config=m.SetConfig(), **kw) as link,
+    ):
+        await link.wait_connected(3.0)
+        yield mcu, link
 
 
 async def next_of(link: McuLink, cls: type, timeout_s: float = 2.0, pred=lambda _m: True):
@@ -102,16 +117,17 @@ async def test_wheels_follow_the_command_and_odometry_counts():
 async def test_watchdog_stops_wheels_when_host_goes_silent():
     async with linked() as (mcu, link):
         for _ in range(20):
-            await link.send(m.WheelSpeeds(wheel_rad_s=(30.0,) * 4))
             await asyncio.sleep(0.01)
+            await link.send(m.WheelSpeeds(wheel_rad_s=(30.0,) * 4))
+            t_last = time.monotonic()  # the last command left no earlier than this
         assert min(mcu.wheel_speeds_rad_s) > 25
-        t_last = time.monotonic()
         status = await next_of(link, m.Status, pred=lambda s: s.watchdog_tripped)
         t_seen = time.monotonic() - t_last
-        assert 0.15 < t_seen < 0.35  # 200 ms timeout + pty/thread latency
+        assert 0.2 - 1e-3 < t_seen < 0.5  # 200 ms timeout + pty/thread latency (loaded box)
         assert status.watchdog_trips == 1 and status.cmd_age_ms >= 200
         trip = mcu.call(lambda model: model.events("watchdog_trip"))[0]
-        assert trip.t_s - t_last == pytest.approx(0.2, abs=0.05)
+        # The model trips exactly 200 ms after it handled the last command (its clock).
+        assert 0.2 - 1e-3 <= trip.t_s - t_last < 0.3
         assert mcu.call(lambda model: model.cmd) == [0.0] * 4
         await asyncio.sleep(0.25)  # 5 motor time constants after the trip
         assert mcu.wheel_speeds_rad_s == pytest.approx([0] * 4, abs=30 * 0.01)
@@ -172,14 +188,13 @@ async def test_host_side_line_noise_is_counted_by_the_mcu():
 
 async def test_mcu_reset_is_detected_and_config_re_sent():
     cfg = m.SetConfig(odometry_period_ms=20)
-    with SimulatedMcu() as mcu:
-        async with McuLink(mcu.port_path, config=cfg, **FAST) as link:
-            await link.wait_connected(3.0)
-            mcu.reset()
-            await until(lambda: link.stats.mcu_resets == 1)
-            await until(lambda: sum(isinstance(x, m.SetConfig) for _t, x in mcu.received) == 2)
-            assert mcu.call(lambda model: model.config) == cfg
-            assert link.stats.lost_frames == 0  # a counter restart is not a loss
+    async with running_sim() as mcu, McuLink(mcu.port_path, config=cfg, **FAST) as link:
+        await link.wait_connected(3.0)
+        mcu.reset()
+        await until(lambda: link.stats.mcu_resets == 1)
+        await until(lambda: sum(isinstance(x, m.SetConfig) for _t, x in mcu.received) == 2)
+        assert mcu.call(lambda model: model.config) == cfg
+        assert link.stats.lost_frames == 0  # a counter restart is not a loss
 
 
 async def test_silent_mcu_drops_the_link_then_recovers():
@@ -191,12 +206,11 @@ async def test_silent_mcu_drops_the_link_then_recovers():
 
 
 async def test_version_mismatch_is_reported_clearly():
-    with SimulatedMcu(protocol_version=2) as mcu:
-        async with McuLink(mcu.port_path, **FAST) as link:
-            with pytest.raises(LinkDownError, match=r"protocol v2.*flash firmware"):
-                await link.wait_connected(1.0)
-            assert link.stats.version_mismatches >= 1
-            assert link.stats.rx_errors_by_kind["VersionError"] >= 1
+    async with running_sim(protocol_version=2) as mcu, McuLink(mcu.port_path, **FAST) as link:
+        with pytest.raises(LinkDownError, match=r"protocol v2.*flash firmware"):
+            await link.wait_connected(1.0)
+        assert link.stats.version_mismatches >= 1
+        assert link.stats.rx_errors_by_kind["VersionError"] >= 1
 
 
 async def test_missing_port_keeps_retrying_with_a_clear_error(tmp_path):

@@ -40,15 +40,20 @@ def _speeds(a: m.Odometry, b: m.Odometry) -> list[float]:
     ]
 
 
-async def _odometry_for(link: McuLink, duration_s: float, cmd=None) -> list[m.Odometry]:
-    out: list[m.Odometry] = []
+async def _run_for(link: McuLink, duration_s: float, cmd=None) -> list[m.Message]:
+    """Everything received for ``duration_s``, sending ``cmd`` every 10 ms if given."""
+    out: list[m.Message] = []
     end = time.monotonic() + duration_s
     while time.monotonic() < end:
         if cmd is not None:
             await link.send(m.WheelSpeeds(wheel_rad_s=cmd))
-        out += [x for x in link.drain() if isinstance(x, m.Odometry)]
+        out += link.drain()
         await asyncio.sleep(0.01)
     return out
+
+
+def _of(msgs, cls):
+    return [x for x in msgs if isinstance(x, cls)]
 
 
 async def test_handshake_identity_and_config(avr):
@@ -70,33 +75,44 @@ async def test_wheels_stop_within_the_timeout_when_the_host_goes_silent(avr):
     cmd = (10.0, -10.0, 20.0, 0.0)
     async with McuLink(avr.port_path, **LINK_KW) as link:
         await link.wait_connected(3.0)
-        odo = await _odometry_for(link, 0.6, cmd)  # commands at ~100 Hz
+        got = await _run_for(link, 0.6, cmd)  # commands at ~100 Hz
+        odo = _of(got, m.Odometry)
         running = _speeds(odo[-11], odo[-1])  # the last 100 ms of MCU time
         assert running == pytest.approx(cmd, rel=0.03, abs=0.2)
+        trips_before = _of(got, m.Status)[-1].watchdog_trips  # 0 unless the host was starved
         # The host goes silent (it keeps reading, but sends no more WHEEL_SPEEDS).
         t_silent_us = odo[-1].mcu_time_us
-        trip = None
-        after: list[m.Odometry] = []
-        end = time.monotonic() + 0.8
-        while time.monotonic() < end:
-            for x in link.drain():
-                if isinstance(x, m.Status) and x.watchdog_tripped and trip is None:
-                    trip = x
-                elif isinstance(x, m.Odometry):
-                    after.append(x)
+        after: list[m.Message] = [odo[-1]]
+        # Wait in MCU time (simavr may lag the wall clock on a loaded machine): until
+        # 0.8 s of MCU time after the last command, or 5 s of wall time.
+        end = time.monotonic() + 5.0
+        while (
+            time.monotonic() < end
+            and _of(after, m.Odometry)[-1].mcu_time_us - t_silent_us < 800_000
+        ):
+            after += link.drain()
             await asyncio.sleep(0.01)
-        assert trip is not None, "no STATUS with WATCHDOG_TRIPPED"
-        assert trip.watchdog_trips == 1 and 200 <= trip.cmd_age_ms <= 215
-        assert (trip.mcu_time_us - t_silent_us) / 1e3 <= 215  # ms of MCU time
+        trips = [
+            s for s in _of(after, m.Status) if s.watchdog_tripped and s.mcu_time_us > t_silent_us
+        ]
+        assert trips, "no STATUS with WATCHDOG_TRIPPED"
+        trip = trips[0]
+        assert trip.watchdog_trips == trips_before + 1
+        # The MCU's own measure: 200 ms (the default timeout) since the last command, to
+        # within one pass of its main loop and the 1 ms clock granularity.
+        assert 200 <= trip.cmd_age_ms <= 205
+        # Not earlier either: every STATUS before the trip had a younger command.
+        before = [s for s in _of(after, m.Status) if s.mcu_time_us < trip.mcu_time_us]
+        assert all(not s.watchdog_tripped and s.cmd_age_ms < 200 for s in before)
         # Motor set-points are zero from the trip on; the plant decays with τ = 50 ms, so
         # 250 ms after the trip the wheels are below 1 % of the command.
-        late = [o for o in after if o.mcu_time_us >= trip.mcu_time_us + 250_000]
+        late = [o for o in _of(after, m.Odometry) if o.mcu_time_us >= trip.mcu_time_us + 250_000]
         assert len(late) >= 11
         stopped = _speeds(late[0], late[10])
         assert max(abs(s) for s in stopped) < 0.01 * 20.0
         assert late[-1].ticks == pytest.approx(late[-2].ticks, abs=2)
         # A new command clears the trip and the wheels turn again.
-        odo = await _odometry_for(link, 0.4, cmd)
+        odo = _of(await _run_for(link, 0.4, cmd), m.Odometry)
         assert _speeds(odo[-11], odo[-1]) == pytest.approx(cmd, rel=0.03, abs=0.2)
 
 
