@@ -107,6 +107,23 @@ async def test_page_loads_and_draws_the_field_to_scale(page: Any) -> None:
         assert page.js_errors == []
 
 
+async def test_the_marker_room_view_draws_the_reports_room_and_markers(page: Any) -> None:
+    async with processes.monitor(
+        [("tcp://127.0.0.1:9", "tcp://127.0.0.1:9")], "--map", "room", "--command-timeout", "0.3"
+    ) as (url, _):
+        await open_page(page, url)
+        assert await page.inner_text("#map-name") == "room: room"
+        assert await page.locator("#cells-toggle").is_hidden()  # no CNN cells in the room
+        scale = await page.evaluate("window.monitor.view.scale")
+        # marker #0 hangs on the wall y = 0 at x = 3 m, facing +y: a black bar on the wall
+        r, g, b = await canvas_rgb(page, 3.0, 2.0 / scale)
+        assert max(r, g, b) < 40, (r, g, b)
+        # the room floor beside it is not black, the wall line is white
+        assert max(await canvas_rgb(page, 2.0, 1.0)) > 30
+        assert min(await canvas_rgb(page, 1.0, 0.0)) > 200
+        assert page.js_errors == []
+
+
 async def test_robot_appears_moves_and_goes_where_the_map_is_clicked(
     page: Any, robot: FakeRobotProcess, monitor: str
 ) -> None:

@@ -160,27 +160,40 @@
         c.fill();
       }
       this.drawGoals(c);
-      for (const mk of m.markers || []) {
-        const [sx, sy] = this.toScreen(mk.x, mk.y);
-        const half = Math.max(5, ((mk.size_m || 0.3) / 2) * this.scale);
-        if (mk.normal) {
-          // which way the marker faces, into the room
-          c.strokeStyle = "#ffd166";
-          c.lineWidth = 2;
-          this.line(c, sx, sy, sx + mk.normal[0] * 2.2 * half, sy - mk.normal[1] * 2.2 * half);
-        }
-        c.fillStyle = "#000";
-        c.fillRect(sx - half, sy - half, 2 * half, 2 * half);
-        c.strokeStyle = "#fff";
-        c.lineWidth = 1.5;
-        c.strokeRect(sx - half, sy - half, 2 * half, 2 * half);
-        c.fillStyle = "#fff";
-        c.font = "12px sans-serif";
-        const label = `#${mk.id}  z ${mk.z.toFixed(1)} m`;
-        const n = mk.normal || [0, 1];
-        c.fillText(label, sx + n[0] * 3.2 * half - (n[0] < -0.5 ? c.measureText(label).width : n[0] > 0.5 ? 0 : c.measureText(label).width / 2),
-          sy - n[1] * 3.2 * half + 4);
-      }
+      for (const mk of m.markers || []) this.drawMarker(c, mk);
+    }
+
+    // A wall marker seen from above: a bar along the wall as wide as the marker, a tick
+    // the way it faces, and its id and height.
+    drawMarker(c, mk) {
+      const [sx, sy] = this.toScreen(mk.x, mk.y);
+      const n = mk.normal || [0, 1];
+      const half = ((mk.size_m || 0.3) / 2) * this.scale;
+      const thick = Math.max(4, 0.08 * this.scale);
+      const tx = -n[1]; // along the wall, on screen (y flipped)
+      const ty = -n[0];
+      const nx = n[0];
+      const ny = -n[1];
+      c.fillStyle = "#000";
+      c.strokeStyle = "#fff";
+      c.lineWidth = 1.5;
+      c.beginPath();
+      c.moveTo(sx - tx * half, sy - ty * half);
+      c.lineTo(sx + tx * half, sy + ty * half);
+      c.lineTo(sx + tx * half + nx * thick, sy + ty * half + ny * thick);
+      c.lineTo(sx - tx * half + nx * thick, sy - ty * half + ny * thick);
+      c.closePath();
+      c.fill();
+      c.stroke();
+      c.strokeStyle = "#ffd166";
+      c.lineWidth = 2;
+      this.line(c, sx + nx * thick, sy + ny * thick, sx + nx * (thick + 14), sy + ny * (thick + 14));
+      c.fillStyle = "#fff";
+      c.font = "12px sans-serif";
+      const label = `#${mk.id}  z ${mk.z.toFixed(1)} m`;
+      const w = c.measureText(label).width;
+      const lx = sx + nx * (thick + 22) - (nx < -0.5 ? w : nx > 0.5 ? 0 : w / 2);
+      c.fillText(label, lx, sy + ny * (thick + 22) + 4);
     }
 
     drawGoals(c) {

@@ -101,6 +101,7 @@
       view.setMap(msg.map);
       view.dirty = true;
       $("map-name").textContent = `${msg.map.kind}: ${msg.map.name}`;
+      $("cells-toggle").hidden = !msg.map.grid; // the marker room has no CNN cells
       msg.links.forEach((l, i) => ensureRobot(l.id, i));
       for (const l of msg.links) onLink(l, []);
       for (const e of msg.events) panel.log(e.level, e.text, e.t);
