@@ -216,6 +216,10 @@ class NetSection:
     cmd_endpoint: str = opt("tcp://127.0.0.1:5557")
     pose_rate_hz: float = opt(const.POSE_RATE_HZ, min=0.1, max=1000.0)
     health_rate_hz: float = opt(const.HEALTH_RATE_HZ, min=0.1, max=100.0)
+    # Security (robotd/net/security.py, docs/SECURITY.md): a cmd_endpoint the network can
+    # reach needs both keys, else the daemon refuses to start.
+    cmd_curve_key: str = opt("", doc="daemon's CURVE secret certificate (`robotd keys`); empty: off")
+    cmd_curve_clients: str = opt("", doc="directory of the authorised clients' public *.key files")
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ from robotd.net.schema import (
     CommandLimits,
     pose_message,
 )
+from robotd.net.security import CommandSecurity
 
 if TYPE_CHECKING:
     from robotd.daemon.simrobot import SimRobot
@@ -119,6 +120,8 @@ class Daemon:
                 self.commands.handle,
                 limits=CommandLimits.from_config(self.cfg),
                 context=self._ctx,
+                # loopback only, or CURVE with authorised clients (docs/SECURITY.md)
+                security=CommandSecurity.from_config(self.cfg.net),
             )
         except Exception:
             self.pub.close()

@@ -29,6 +29,7 @@ from robotd.net.schema import (
     ok_reply,
     parse_command,
 )
+from robotd.net.security import ClientCurve, CommandSecurity
 
 log = logging.getLogger(__name__)
 
@@ -56,22 +57,31 @@ class CommandServer:
         *,
         limits: CommandLimits | None = None,
         context: zmq.asyncio.Context | None = None,
+        security: CommandSecurity | None = None,
     ) -> None:
         self._handler = handler
         self._limits = limits or CommandLimits()
         self._ctx = context or zmq.asyncio.Context.instance()
+        # Who may command the robot (security.py): by default loopback only; a network
+        # endpoint needs CURVE keys, else ConfigError before anything is bound.
+        self.security = security or CommandSecurity()
         self._sock = self._ctx.socket(zmq.REP)
         self._sock.setsockopt(zmq.LINGER, LINGER_MS)
         self._sock.setsockopt(zmq.MAXMSGSIZE, ZMQ_MAXMSGSIZE_BYTES)
         try:
+            self.security.prepare(self._sock, endpoint)
             self._sock.bind(endpoint)
+            self.endpoint: str = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+            self.security.check_bound(self.endpoint)
         except zmq.ZMQError as err:
-            self._sock.close()
+            self._close_all()
             raise ConfigError(
                 f"[net] cmd_endpoint = {endpoint!r}: cannot bind ({err}); "
                 "is another robotd running, or is the address malformed?"
             ) from err
-        self.endpoint: str = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
+        except BaseException:
+            self._close_all()
+            raise
         self.served = 0
         self.refused = 0
         self._closed = False
@@ -117,10 +127,14 @@ class CommandServer:
         return reply
 
     def close(self) -> None:
-        """Close the socket (idempotent)."""
+        """Close the socket and stop its authenticator (idempotent)."""
         if not self._closed:
             self._closed = True
-            self._sock.close(linger=LINGER_MS)
+            self._close_all()
+
+    def _close_all(self) -> None:
+        self._sock.close(linger=LINGER_MS)
+        self.security.close()
 
     def __enter__(self) -> CommandServer:
         return self
@@ -140,16 +154,20 @@ async def request(
     *,
     timeout_s: float = 2.0,
     context: zmq.asyncio.Context | None = None,
+    curve: ClientCurve | None = None,
 ) -> dict[str, Any]:
     """Client side: send one command to ``endpoint`` and return the decoded reply.
 
-    Raises TimeoutError when no reply comes within ``timeout_s``. A fresh REQ socket per
-    call keeps a lost reply from wedging the REQ state machine.
+    Raises TimeoutError when no reply comes within ``timeout_s`` (also what a robot that
+    refuses our CURVE key looks like). A fresh REQ socket per call keeps a lost reply from
+    wedging the REQ state machine. ``curve``: this client's keys for a CURVE robot.
     """
     ctx = context or zmq.asyncio.Context.instance()
     sock = ctx.socket(zmq.REQ)
     sock.setsockopt(zmq.LINGER, LINGER_MS)
     try:
+        if curve is not None:
+            curve.apply(sock)
         sock.connect(endpoint)
         data = command if isinstance(command, bytes) else json.dumps(command).encode("utf-8")
         await sock.send(data)
