@@ -32,13 +32,27 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser; each subcommand module adds its own arguments."""
+def _selected_command(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line (the first non-option word), if any."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser; only the ``selected`` subcommand's module is imported.
+
+    Importing one command's module (and so its dependencies: OpenCV, scipy, zmq) is the
+    price of running that command only; `robotd --help` imports none of them.
+    """
     parser = argparse.ArgumentParser(prog="robotd", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"robotd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
+        if name != selected:
+            continue
         try:
             module = importlib.import_module(f"robotd.commands.{module_name}")
         except ModuleNotFoundError as err:
@@ -53,8 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_selected_command(words))
+    args = parser.parse_args(words)
     if args.command is None:
         parser.print_help()
         return 2
