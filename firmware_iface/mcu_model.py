@@ -184,6 +184,10 @@ class McuModel:
             out.append(m.HeartbeatAck(token=msg.token, mcu_time_us=self.mcu_time_us))
         elif isinstance(msg, m.IdentityRequest):
             out.append(self.identity(nonce=msg.nonce))
+            # A (re)connecting host gets the input state at once, as its baseline
+            # (PROTOCOL.md section 5): forget what was sent, so the next step resends it.
+            self._last_buttons = self._last_ball = self._last_flags_faults = None
+            out += self._telemetry_changes()
         elif isinstance(msg, m.SetConfig):
             self.config = msg.clamped()
             self._log("config", self.config)
@@ -328,6 +332,20 @@ class McuModel:
         if self._due("status", c.status_period_ms / 1000):
             out.append(self.status())
         return out
+
+    def _telemetry_changes(self) -> list[m.Message]:
+        """BUTTONS, BALL and STATUS where they differ from what was last sent."""
+        t_us = self.mcu_time_us
+        out: list[m.Message] = []
+        buttons = (int(self.heading_button), self.heading_presses)
+        if buttons != self._last_buttons:
+            self._last_buttons = buttons
+            out.append(m.Buttons(mcu_time_us=t_us, state=buttons[0], heading_presses=buttons[1]))
+        present = int(self.ball_raw > BALL_THRESHOLD_RAW)
+        if present != self._last_ball:
+            self._last_ball = present
+            out.append(m.Ball(mcu_time_us=t_us, present=present, raw=self.ball_raw & 0x3FF))
+        return out + self._status_if_changed()
 
     def _imu_sample(self, t_us: int) -> list[m.Message]:
         assert self.imu is not None

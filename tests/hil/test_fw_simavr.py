@@ -63,6 +63,12 @@ async def test_handshake_identity_and_config(avr):
         assert ident.ticks_per_rev == TICKS_PER_REV and ident.watchdog_timeout_ms == 200
         assert not ident.capabilities & m.Capability.IMU  # no MPU6050 on simavr's TWI bus
         assert link.applied_config == m.ConfigAck(**vars(m.SetConfig(status_period_ms=50)))
+        # The input baseline follows the IDENTITY answer (before the CONFIG_ACK).
+        first = link.drain()
+        answer = next(i for i, x in enumerate(first) if isinstance(x, m.Identity) and x.nonce)
+        ack = next(i for i, x in enumerate(first) if isinstance(x, m.ConfigAck))
+        between = {type(x) for x in first[answer:ack]}
+        assert {m.Buttons, m.Ball, m.Status} <= between
         await asyncio.sleep(0.3)
         statuses = [x for x in link.drain() if isinstance(x, m.Status)]
         assert len(statuses) >= 4  # 20 Hz now

@@ -199,3 +199,14 @@ def test_clock_sync_uses_the_fastest_round_trip():
     clock.add_round_trip(10_000_000_000, 10_040_000_000, 9_001_000)  # 40 ms, skewed
     clock.add_round_trip(11_000_000_000, 11_000_200_000, 10_000_100)  # 0.2 ms
     assert clock.to_host_ns(10_500_000) == pytest.approx(11_500_000_000, abs=10_000)
+
+
+def test_identity_request_is_followed_by_the_input_baseline():
+    model = McuModel()
+    model.press_heading_button()
+    model.press_heading_button(False)
+    model.advance(0.01)  # sent once already (before any host listened)
+    out = model.handle(m.IdentityRequest(nonce=9), 0.02)
+    assert _of(out, m.Identity)[0].nonce == 9
+    assert _of(out, m.Buttons)[0].heading_presses == 1
+    assert _of(out, m.Ball) and _of(out, m.Status)

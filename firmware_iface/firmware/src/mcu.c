@@ -164,7 +164,11 @@ static void handle(const proto_msg_t *m, uint32_t now)
         r.u.heartbeat_ack.mcu_time_us = now;
         send(&r);
         break;
-    case PROTO_IDENTITY_REQUEST: send_identity(m->u.identity_request.nonce); break;
+    case PROTO_IDENTITY_REQUEST:
+        send_identity(m->u.identity_request.nonce);
+        /* A (re)connecting host gets the input state at once, as its baseline. */
+        last_btn_sent = last_ball_sent = last_flags_sent = 0xFF;
+        break;
     case PROTO_SET_CONFIG: apply_config(&m->u.config, now); break;
     case PROTO_KICK:
         if (!tripped && (flags_now(now) & PROTO_FLAG_KICKER_READY)) {
