@@ -1,13 +1,15 @@
 """Fixtures that keep the tests honest (STYLE.md point 6, after python-zeroconf).
 
 - Any test that leaves a new thread running fails (a leaked grab thread or reader).
-- Any asyncio test whose event loop is blocked for longer than asyncio's
-  ``slow_callback_duration`` (0.1 s) fails: pyproject sets ``asyncio_debug = true``, so
-  asyncio times every callback, and we turn its "slow callback" report into a failure.
+- Any asyncio test whose event loop is blocked for longer than BLOCKING_LIMIT_S fails:
+  pyproject sets ``asyncio_debug = true``, so asyncio times every callback, and we turn
+  its "slow callback" report into a failure.
 """
 
 from __future__ import annotations
 
+import asyncio
+import asyncio.base_events
 import logging
 import threading
 import time
@@ -15,7 +17,23 @@ from collections.abc import Iterator
 
 import pytest
 
+# asyncio's default is 0.1 s. The guard is for blocking calls (sleep, sync I/O, inference
+# on the loop), which take far longer; on a shared 2-core machine the scheduler alone can
+# hold a callback 0.1-0.2 s of wall time, so the limit sits above that noise.
+BLOCKING_LIMIT_S = 0.25
 THREAD_EXIT_GRACE_S = 2.0  # threads get this long to finish after a test before it fails
+
+
+_original_set_debug = asyncio.base_events.BaseEventLoop.set_debug
+
+
+def _set_debug_with_limit(self: asyncio.base_events.BaseEventLoop, enabled: bool) -> None:
+    _original_set_debug(self, enabled)
+    self.slow_callback_duration = BLOCKING_LIMIT_S
+
+
+# pytest-asyncio enables debug on every test loop; this sets our limit at the same moment.
+asyncio.base_events.BaseEventLoop.set_debug = _set_debug_with_limit  # type: ignore[method-assign]
 
 
 class _SlowCallbackCatcher(logging.Handler):

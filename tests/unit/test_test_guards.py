@@ -1,0 +1,52 @@
+"""The suite's own guards: a test that blocks the loop or leaks a thread must fail."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+CONFTEST = Path(__file__).resolve().parents[1] / "conftest.py"
+
+INNER = """
+import asyncio, threading, time
+
+async def test_blocks_the_loop():
+    time.sleep(0.5)
+
+async def test_awaits_politely():
+    await asyncio.sleep(0.01)
+
+def test_leaks_a_thread():
+    threading.Thread(target=time.sleep, args=(5,), name="leaky", daemon=True).start()
+"""
+
+
+def test_guards_fail_blocking_and_leaking_tests(tmp_path: Path) -> None:
+    shutil.copy(CONFTEST, tmp_path / "conftest.py")
+    (tmp_path / "test_inner.py").write_text(INNER)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "-o",
+            "asyncio_mode=auto",
+            "-o",
+            "asyncio_debug=true",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        check=False,
+        timeout=60,
+    )
+    out = proc.stdout
+    assert "test_blocks_the_loop - Failed: event loop was blocked" in out, out
+    assert "test_leaks_a_thread - Failed: test leaked threads: ['leaky']" in out, out
+    assert "1 passed" in out or "3 passed" in out, out
