@@ -47,6 +47,7 @@ def test_guards_fail_blocking_and_leaking_tests(tmp_path: Path) -> None:
         timeout=60,
     )
     out = proc.stdout
-    assert "test_blocks_the_loop - Failed: event loop was blocked" in out, out
-    assert "test_leaks_a_thread - Failed: test leaked threads: ['leaky']" in out, out
-    assert "1 passed" in out or "3 passed" in out, out
+    assert "ERROR test_inner.py::test_blocks_the_loop - Failed: event loop was blocked" in out, out
+    assert "ERROR test_inner.py::test_leaks_a_thread - Failed: test leaked threads" in out, out
+    assert "test_awaits_politely" not in out.split("short test summary")[-1], out
+    assert proc.returncode == 1
