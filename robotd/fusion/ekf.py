@@ -41,7 +41,11 @@ from robotd.kinematics import OmniDrive
 log = logging.getLogger(__name__)
 
 MAX_PREDICT_STEP_S = 0.05  # sub-step longer gaps so the mid-point heading stays accurate
-GYRO_GATE_CHI2 = 30.0  # 1 dof; only garbage samples (I2C glitches) exceed it
+GYRO_STALE_NS = 100_000_000  # no gyro for 0.1 s: the wheels' turn rate turns the heading
+GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: not a reading
+ZUPT_MIN_SAMPLES = 3  # odometry samples with not one tick moved: the robot stands still
+ZUPT_SIGMA_M_S = 0.005  # at rest: velocity noise (a push while the wheels stand)
+ZUPT_SIGMA_RAD_S = 0.001  # at rest: turn rate noise (0.06 deg/s; motors holding, vibration)
 THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
 
 
@@ -52,22 +56,11 @@ class _Kf(ExtendedKalmanFilter):  # filterpy ships no type hints: a subclass of 
         super().__init__(dim_x=m.DIM_X, dim_z=1)
         self.x = np.zeros(m.DIM_X)
         self.dt = 0.0
+        self.rate = 0.0  # turn-rate input (rad/s) for the next predict
+        self.rate_is_gyro = False  # True: raw gyro, the bias state is subtracted
 
     def predict_x(self, u: Any = 0) -> None:
-        m.propagate(self.x, self.dt, self.F)
-
-
-def _const(h: FloatArray) -> tuple[Any, Any]:
-    return (lambda _x: h), (lambda x: h @ x)
-
-
-_H_FUNCS = {
-    "pos": _const(m.H_POS),
-    "pose": _const(m.H_POSE),
-    "odo": _const(m.H_ODO),
-    "gyro": _const(m.H_GYRO),
-    "heading": _const(m.H_HEADING),
-}
+        m.propagate(self.x, self.dt, self.rate, self.rate_is_gyro, self.F)
 
 
 def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
@@ -96,6 +89,7 @@ class PoseEkf:
     Args:
         params: the ``[fusion]`` config section.
         drive: wheel geometry, for :meth:`update_wheels`.
+        gyro_range_dps: the gyro's full-scale range; samples at the rail are refused.
         x0, y0, theta0: initial pose (m, m, rad), uncertain by ``init_sigma_*``.
     """
 
@@ -107,17 +101,26 @@ class PoseEkf:
         x0: float = 3.375,
         y0: float = 4.5,
         theta0: float = math.pi / 2,
+        gyro_range_dps: float = 2000.0,
     ) -> None:
         self.params = params
         self.drive = drive
+        self.gyro_limit_rad_s = GYRO_SATURATION * math.radians(gyro_range_dps)
         self.stats = FusionStats()
         self._kf = _Kf()
-        self._kf.x[:] = (x0, y0, m.wrap(theta0), 0.0, 0.0, 0.0, 0.0)
+        self._kf.x[:] = (x0, y0, m.wrap(theta0), 0.0, 0.0, 0.0, 1.0, 1.0)
         sig = params.init_sigma_m
         self._kf.P = np.diag(
-            [sig**2, sig**2, math.radians(params.init_sigma_deg) ** 2, 1.0, 1.0, 1.0,
-             params.gyro_bias_sigma_rad_s**2]
+            [sig**2, sig**2, math.radians(params.init_sigma_deg) ** 2, 1.0, 1.0,
+             params.gyro_bias_sigma_rad_s**2, params.odo_scale_sigma**2,
+             params.odo_scale_sigma**2]
         )  # fmt: skip
+        self._h_odo3 = np.zeros((3, m.DIM_X))
+        self._h_odo2 = np.zeros((2, m.DIM_X))
+        # Turn-rate inputs: latest raw gyro and latest wheel turn rate, as (t_ns, rad/s).
+        self._gyro_in: tuple[int, float] | None = None
+        self._wheel_in: tuple[int, float] | None = None
+        self._still = 0  # consecutive odometry samples without a tick
         self._q = np.zeros((m.DIM_X, m.DIM_X))
         self._t_ns: int | None = None
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
@@ -127,6 +130,11 @@ class PoseEkf:
         self._source = "init"
         self._vision: dict[str, tuple[int, FloatArray]] = {}
         self._fixer = CellFixer()
+        # Cell-level fixes have errors that repeat along rows and columns; through the
+        # position-heading correlation they would steer the heading (and the gyro bias and
+        # turn scale) that the gyro knows far better. Those gain rows are damped.
+        self._vision_damp = np.ones(m.DIM_X)
+        self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
         self._history = History(int(params.history_s * 1e9), self._snapshot(0))
         self._kidnap = KidnapDetector(
             window_s=params.kidnap_window_s,
@@ -140,7 +148,7 @@ class PoseEkf:
         """A filter for ``cfg.fusion`` with the wheel geometry of ``cfg.drive``."""
         d = cfg.drive
         drive = OmniDrive(d.alpha_deg, l=d.center_to_wheel_m, r=d.wheel_radius_m)
-        return cls(cfg.fusion, drive)
+        return cls(cfg.fusion, drive, gyro_range_dps=cfg.imu.gyro_range_dps)
 
     # ---------------------------------------------------------------- public inputs
 
@@ -259,9 +267,13 @@ class PoseEkf:
             x, p, t = snap.x.copy(), snap.p.copy(), t_ns
             f = np.eye(m.DIM_X)
             dt = max(0.0, (t_ns - snap.t_ns) / 1e9)
-            m.propagate(x, dt, f)
+            gyro_in, wheel_in = snap.aux[4], snap.aux[5]
+            rate, is_gyro = self._rate_input(snap.t_ns, gyro_in, wheel_in, x)
+            m.propagate(x, dt, rate, is_gyro, f)
             p = f @ p @ f.T + self._process_noise(snap.x, dt)
-        vx, vy, om = m.field_velocity(x)
+        vx, vy = m.field_velocity(x)
+        rate, is_gyro = self._rate_input(t, self._gyro_in, self._wheel_in, x)
+        om = rate - float(x[m.BIAS]) if is_gyro else rate
         return PoseEstimate(
             t_ns=t, x=float(x[m.X]), y=float(x[m.Y]), theta=float(x[m.TH]), vx=vx, vy=vy,
             omega=om, cov3=p[:3, :3].copy(), source=self._source, gyro_bias=float(x[m.BIAS]),
@@ -280,14 +292,19 @@ class PoseEkf:
     # ---------------------------------------------------------------- machinery
 
     def _snapshot(self, t_ns: int) -> Snapshot:
-        aux = (self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()))
+        aux = (
+            self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()),
+            self._gyro_in, self._wheel_in, self._still,
+        )  # fmt: skip
         return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
 
     def _restore(self, snap: Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.p.copy()
         self._t_ns = snap.t_ns
-        odo, self._gyro_offset, self._source, vis = snap.aux
+        odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still = (
+            snap.aux
+        )
         self._odometer = odo.copy()
         self._vision = dict(vis)
 
@@ -321,19 +338,47 @@ class PoseEkf:
         q[m.X, m.X] = q[m.Y, m.Y] = (
             p.drift_floor_m_per_sqrt_s**2 * dt + p.drift_sigma_m_per_sqrt_m**2 * travelled
         )
-        q[m.TH, m.TH] = THETA_NOISE_RAD2_PER_S * dt
+        # Gyro white noise integrated over the step, as noise on the heading input.
+        q[m.TH, m.TH] = THETA_NOISE_RAD2_PER_S * dt + (p.gyro_sigma_rad_s * dt) ** 2
         q[m.U, m.U] = q[m.V, m.V] = p.accel_sigma_m_s2**2 * dt
-        q[m.OM, m.OM] = p.alpha_sigma_rad_s2**2 * dt
         q[m.BIAS, m.BIAS] = p.gyro_bias_walk_rad_s_per_sqrt_s**2 * dt
+        q[m.CV, m.CV] = q[m.CW, m.CW] = p.odo_scale_walk_per_sqrt_s**2 * dt
         return q
 
-    def _predict(self, t_ns: int) -> None:
+    def _gyro_segment_rate(self, ev: Event) -> float | None:
+        """For a gyro sample, the mean raw rate over the segment since the last event.
+
+        Samples are instants; holding each one until the next lags the heading by half a
+        sample period while turning harder. The segment (a, t_k+1] ending at the new
+        sample gets the mean of the straight line between the two samples instead.
+        """
+        prev = self._gyro_in
+        if ev.kind != "gyro" or prev is None or self._t_ns is None:
+            return None
+        rate = ev.data[0]
+        span = ev.t_ns - prev[0]
+        if not (math.isfinite(rate) and abs(rate) < self.gyro_limit_rad_s) or not (
+            0 < span <= GYRO_STALE_NS
+        ):
+            return None
+        a = max(self._t_ns, prev[0])
+        f = ((a - prev[0]) + span) / (2.0 * span)
+        return prev[1] + (rate - prev[1]) * f
+
+    def _predict(self, t_ns: int, gyro_rate: float | None = None) -> None:
+        """Advance to ``t_ns``; ``gyro_rate`` overrides the held raw-gyro input if given."""
         assert self._t_ns is not None
         remaining = (t_ns - self._t_ns) / 1e9
         kf = self._kf
+        if gyro_rate is not None:
+            kf.rate, kf.rate_is_gyro = gyro_rate, True
+        else:
+            kf.rate, kf.rate_is_gyro = self._rate_input(
+                self._t_ns, self._gyro_in, self._wheel_in, kf.x
+            )
         while remaining > 0.0:
             dt = min(remaining, MAX_PREDICT_STEP_S)
-            vx, vy, _ = m.field_velocity(kf.x)
+            vx, vy = m.field_velocity(kf.x)
             self._odometer += (abs(vx) * dt, abs(vy) * dt)
             kf.Q = self._process_noise(kf.x, dt)
             kf.dt = dt
@@ -342,27 +387,61 @@ class PoseEkf:
         if t_ns > self._t_ns:
             self._t_ns = t_ns
 
+    @staticmethod
+    def _rate_input(
+        t_ns: int, gyro_in: tuple[int, float] | None, wheel_in: tuple[int, float] | None,
+        x: FloatArray,
+    ) -> tuple[float, bool]:  # fmt: skip
+        """The turn-rate input at ``t_ns``: (raw gyro, True) if fresh, else (wheels / c_w, False)."""
+        if gyro_in is not None and t_ns - gyro_in[0] <= GYRO_STALE_NS:
+            return gyro_in[1], True
+        if wheel_in is not None:
+            return wheel_in[1] / max(float(x[m.CW]), 0.5), False
+        return 0.0, False
+
     def _update(
-        self, kind: str, z: FloatArray, r: FloatArray, residual: Any, gate: float | None,
-        r_gate: FloatArray | None = None,
+        self, h: FloatArray, hx: FloatArray, z: FloatArray, r: FloatArray, residual: Any,
+        gate: float | None, r_gate: FloatArray | None = None, damp: FloatArray | None = None,
     ) -> tuple[bool, FloatArray]:  # fmt: skip
-        """Gate on ``r_gate`` (default ``r``), then update with ``r``; returns (accepted, y)."""
+        """Gate on ``r_gate`` (default ``r``), then update with ``r``; returns (accepted, y).
+
+        ``h`` is the measurement Jacobian at the current state and ``hx`` the predicted
+        measurement (filterpy calls them back through the two lambdas). ``damp``: per-state
+        factors on the Kalman gain (see :meth:`_damped_update`).
+        """
         kf = self._kf
-        hjac, hx = _H_FUNCS[kind]
-        h = hjac(kf.x)
-        y = residual(z, hx(kf.x))
+        y = residual(z, hx)
         if gate is not None:
             s = h @ kf.P @ h.T + (r if r_gate is None else r_gate)
             d2 = _mahalanobis2(y, s)
             if not d2 <= gate:  # also refuses NaN
                 return False, y
-        kf.update(z, hjac, hx, R=r, residual=residual)
+        if damp is None:
+            kf.update(z, lambda _x: h, lambda _x: hx, R=r, residual=residual)
+        else:
+            self._damped_update(h, y, r, damp)
         kf.x[m.TH] = m.wrap(kf.x[m.TH])
         kf.P = 0.5 * (kf.P + kf.P.T)
         return True, y
 
+    def _damped_update(self, h: FloatArray, y: FloatArray, r: FloatArray, damp: FloatArray) -> None:
+        """A Kalman update whose gain rows are scaled by ``damp`` (0: the state is only
+        *considered*, as in a Schmidt-Kalman filter, 1: a full update).
+
+        The Joseph form keeps P right for any gain, so the damped states keep their
+        (honest) uncertainty instead of being shrunk by an update they did not take.
+        """
+        kf = self._kf
+        pht = kf.P @ h.T
+        s = h @ pht + r
+        k = pht @ np.linalg.inv(s) * damp[:, None]
+        kf.x = kf.x + k @ y
+        i_kh = np.eye(m.DIM_X) - k @ h
+        kf.P = i_kh @ kf.P @ i_kh.T + k @ r @ k.T
+        kf.K, kf.S, kf.y = k, s, y
+
     def _apply(self, ev: Event, *, first: bool) -> None:
-        self._predict(ev.t_ns)
+        self._predict(ev.t_ns, self._gyro_segment_rate(ev))
         handler = getattr(self, "_apply_" + ev.kind)
         accepted = handler(ev, first)
         if first:
@@ -372,26 +451,43 @@ class PoseEkf:
     def _apply_odo_f(self, ev: Event, first: bool) -> bool:
         vx_f, vy_f, om = ev.data
         u, v = m.body_from_field(vx_f, vy_f, float(self._kf.x[m.TH]))
-        return self._apply_odo(u, v, om, 0.0)
+        return self._apply_odo(ev.t_ns, u, v, om, 0.0)
 
     def _apply_odo_b(self, ev: Event, first: bool) -> bool:
-        return self._apply_odo(*ev.data)
+        return self._apply_odo(ev.t_ns, *ev.data)
 
-    def _apply_odo(self, u: float, v: float, om: float, slip_m_s: float) -> bool:
+    def _apply_odo(self, t_ns: int, u: float, v: float, om: float, slip_m_s: float) -> bool:
         p = self.params
+        x = self._kf.x
         sv = p.odo_sigma_m_s + p.odo_slip_frac * math.hypot(u, v) + slip_m_s
         sw = p.odo_sigma_rad_s + p.odo_turn_slip_frac * abs(om) + slip_m_s / self.drive.l
-        r = np.zeros((3, 3))
-        r[0, 0] = r[1, 1] = sv * sv
-        r[2, 2] = sw * sw
-        self._update("odo", np.array([u, v, om]), r, m.residual_plain, None)
+        # Zero-velocity update: wheels that have not moved a single encoder tick for a few
+        # samples in a row mean a robot at rest, far more surely than the noise floor that
+        # covers tick quantisation while driving. At rest the gyro reads its bias alone.
+        self._still = self._still + 1 if u == v == om == 0.0 else 0
+        if self._still >= ZUPT_MIN_SAMPLES:
+            sv, sw = min(sv, ZUPT_SIGMA_M_S), min(sw, ZUPT_SIGMA_RAD_S)
+        self._wheel_in = (t_ns, om)
+        gyro = self._gyro_in
+        if gyro is not None and t_ns - gyro[0] <= GYRO_STALE_NS:
+            r = np.zeros((3, 3))
+            r[0, 0] = r[1, 1] = sv * sv
+            r[2, 2] = sw * sw + (x[m.CW] * p.gyro_sigma_rad_s) ** 2
+            hx = m.odometry_model(x, gyro[1], self._h_odo3)
+            self._update(self._h_odo3, hx, np.array([u, v, om]), r, m.residual_plain, None)
+        else:  # no gyro: the wheels' turn rate is the heading input instead
+            r = np.eye(2) * sv * sv
+            hx = m.odometry_model(x, None, self._h_odo2)
+            self._update(self._h_odo2, hx, np.array([u, v]), r, m.residual_plain, None)
         return True
 
     def _apply_gyro(self, ev: Event, first: bool) -> bool:
         rate, heading = ev.data
         p = self.params
-        r = np.array([[p.gyro_sigma_rad_s**2]])
-        ok, _ = self._update("gyro", np.array([rate]), r, m.residual_plain, GYRO_GATE_CHI2)
+        if not (math.isfinite(rate) and abs(rate) < self.gyro_limit_rad_s):
+            return False  # saturated or garbage: the previous input keeps turning the heading
+        self._gyro_in = (ev.t_ns, rate)
+        ok = True
         if heading is None:
             return ok
         kf = self._kf
@@ -409,7 +505,8 @@ class PoseEkf:
                          math.degrees(m.wrap(offset - last)))  # fmt: skip
         elif kf.P[m.TH, m.TH] > sigma * sigma:
             rh = np.array([[sigma * sigma]])
-            self._update("heading", np.array([heading]), rh, m.residual_heading, None)
+            hx = np.array([kf.x[m.TH]])
+            self._update(m.H_HEADING, hx, np.array([heading]), rh, m.residual_heading, None)
         self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
         return ok
 
@@ -422,7 +519,11 @@ class PoseEkf:
         r_rep[1, 1] = max(r_rep[1, 1], floor)
         d = np.sqrt(self._inflation(source, ev.t_ns))
         r_use = r_rep * (d[:, None] * d[None, :])
-        ok, y = self._update("pos", z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep)
+        hx = self._kf.x[:2].copy()
+        ok, y = self._update(
+            m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep,
+            damp=self._vision_damp,
+        )  # fmt: skip
         if ok:
             self._vision[source] = (ev.t_ns, self._odometer.copy())
             self._source = source
@@ -473,7 +574,8 @@ class PoseEkf:
 
     def _apply_pose(self, ev: Event, first: bool) -> bool:
         z, r, source = ev.data
-        ok, _ = self._update("pose", z, r, m.residual_pose, self.params.gate_chi2_pose)
+        hx = self._kf.x[:3].copy()
+        ok, _ = self._update(m.H_POSE, hx, z, r, m.residual_pose, self.params.gate_chi2_pose)
         if ok:
             self._source = source
         return ok

@@ -114,16 +114,16 @@ def test_a_consistent_fix_is_accepted_and_pulls_by_the_kalman_gain() -> None:
 
 def test_gyro_bias_is_learned_at_rest() -> None:
     ekf = make()
-    bias = 0.004  # rad/s, inside the prior std
+    bias = 0.0008  # rad/s: what a start-up calibration may leave (under 3 sigma of the prior)
     t = 0
     rng = np.random.default_rng(1)
     for _ in range(3000):  # 15 s at 200 Hz, wheels still
         t += 5 * MS
-        ekf.update_gyro(t, bias + rng.normal(0, 0.002))
+        ekf.update_gyro(t, bias + rng.normal(0, 0.0007))  # MPU6050 noise at DLPF 42 Hz
         if t % (10 * MS) == 0:
             ekf.update_odometry(t, 0.0, 0.0, 0.0)
     e = ekf.estimate()
-    assert e.gyro_bias == pytest.approx(bias, abs=0.0007)
+    assert e.gyro_bias == pytest.approx(bias, abs=0.0002)
     # The bias did not leak into the heading: a stationary robot keeps its heading.
     assert abs(e.theta) < math.radians(1.0)
 
@@ -225,3 +225,47 @@ def test_bad_inputs_raise_clear_errors() -> None:
         ekf.update_pose(0, 1.0, 2.0, 0.0, np.eye(2))
     with pytest.raises(ValueError, match="wheel"):
         ekf.update_wheels(0, [1.0, 2.0])
+
+
+def test_wheel_turn_slip_calibrates_c_w_but_does_not_steer_the_heading() -> None:
+    ekf = make(theta=0.0)
+    t = 0
+    for _ in range(1200):  # 6 s turning at 1 rad/s; the wheels over-report the turn by 8 %
+        t += 5 * MS
+        ekf.update_gyro(t, 1.0)
+        if t % (10 * MS) == 0:
+            ekf.update_odometry(t, 0.0, 0.0, 1.08)
+    e = ekf.estimate()
+    assert abs(math.remainder(e.theta - 6.0, math.tau)) < 0.01  # the gyro's 6 rad
+    assert ekf.state[7] == pytest.approx(1.08, abs=0.01)  # c_w learned the slip
+    assert e.omega == pytest.approx(1.0, abs=0.01)
+
+
+def test_without_a_gyro_the_wheels_turn_the_heading() -> None:
+    ekf = make(theta=0.0)
+    t = 0
+    for _ in range(100):
+        t += 10 * MS
+        ekf.update_odometry(t, 0.0, 0.0, 0.5)
+    assert ekf.estimate().theta == pytest.approx(0.5, abs=0.02)
+
+
+def test_zero_velocity_update_pins_the_bias_at_rest() -> None:
+    ekf = make()
+    t = 0
+    for _ in range(400):  # 2 s still, gyro reading a 0.0005 rad/s bias, no noise
+        t += 5 * MS
+        ekf.update_gyro(t, 0.0005)
+        if t % (10 * MS) == 0:
+            ekf.update_odometry(t, 0.0, 0.0, 0.0)
+    assert ekf.estimate().gyro_bias == pytest.approx(0.0005, abs=0.0001)
+
+
+def test_vision_fixes_leave_the_heading_to_the_gyro() -> None:
+    ekf = make(x=2.0, y=3.0, theta=0.0)
+    t = drive(ekf, 0, 2.0, 1.0, 0.0, 0.0)  # 2 m along +x: heading and y are now correlated
+    th = ekf.estimate().theta
+    assert ekf.update_position(t, (4.0, 3.4), np.eye(2) * 0.05)  # a fix 0.4 m to the left
+    e = ekf.estimate()
+    assert e.y > 3.01  # the position moved
+    assert e.theta == pytest.approx(th, abs=1e-12)  # the heading did not

@@ -1,0 +1,392 @@
+"""The simulated-match evaluation (issue 7): ``run_match(cfg, duration_s, seed, plot=None)``.
+
+What runs, in simulated time and as fast as the CPU allows (no threads, no sockets):
+
+- the world (:class:`robotd.sim.world.World`): a rigid body driven by four wheels with
+  slip, other robots on the field;
+- the microcontroller (:class:`firmware_iface.mcu_model.McuModel`, the model behind the
+  simulated MCU): first-order motors, encoders, watchdog; it receives the real
+  ``WheelSpeeds`` messages and sends the real ``Odometry`` telemetry (encoder ticks);
+- the gyro: the register-level fake MPU6050 read by the real driver
+  (:class:`robotd.sensors.imu.Mpu6050`, FIFO mode), bias calibrated at rest by
+  :class:`~robotd.sensors.imu.BiasCalibrator`, turned into dθ/dt and eq. 7's heading by
+  :class:`~robotd.sensors.imu.HeadingEstimator`;
+- vision from the real pipeline: :class:`robotd.sim.omni.OmniRenderer` frames at the
+  true pose (with the other robots in view) through
+  :class:`robotd.vision.cnn.CnnLocalizer` (pre-processing, line mark with the filter's
+  heading, the shipped ONNX model); one inference at a time, each answer arriving
+  ``VISION_LATENCY_S`` after its frame was captured and applied at capture time;
+- the filter (:class:`robotd.fusion.PoseEkf`) and the driver: match-like reference
+  motion (:func:`robotd.sim.trajectories.match_random`) tracked from the *estimate*
+  through the velocity limiter, eq. 3-5 and the safety gate
+  (:mod:`robotd.control`) — so estimation errors move the real robot, as in a match;
+- one kidnapping: at a seeded time the robot is picked up and put down 2.5-5 m away
+  (heading kept: the gyro is carried with it).
+
+The robot first stands still for the gyro calibration, is then placed on its start spot
+(``set_pose``, as at kick-off) and the match clock starts. Metrics: see
+:mod:`robotd.sim.match_report`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from robotd.config.schema import Config
+from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimiter
+from robotd.field import Grid
+from robotd.fusion import PoseEkf
+from robotd.sim.match_report import MatchTrace, summarize, write_plot
+
+log = logging.getLogger(__name__)
+
+PHYSICS_DT_S = 0.005  # world, motors and gyro polling step (the 200 Hz gyro rate)
+CONTROL_EVERY = 2  # control at 100 Hz (DESIGN.md, const.CONTROL_RATE_HZ)
+TRACE_EVERY = 2  # errors sampled at 100 Hz
+VISION_LATENCY_S = 0.08  # capture -> CNN answer on the robot's NUC: ~12 fixes per second
+CALIBRATION_MARGIN_S = 0.3  # still time beyond imu.bias_calibration_s before kick-off
+TRACK_GAIN_1_S = 2.0  # reference tracking: field velocity per metre of error
+TRACK_HEADING_GAIN_1_S = 3.0
+AVOID_RANGE_M = 0.5  # clearance (m, rim to rim) at which the driver starts to steer away
+AVOID_PUSH_M_S = 1.0  # push away at contact
+KIDNAP_MIN_M, KIDNAP_MAX_M = 2.5, 5.0
+MATCH_AREA = (0.75, 0.75, 6.0, 8.25)  # x0, y0, x1, y1 (m): inside the 6.75 x 9 m grid
+GRAVITY_M_S2 = 9.80665
+T0_NS = 1_000_000_000
+
+
+@dataclass
+class _Pending:
+    """A CNN answer in flight: captured at ``t_capture_ns``, delivered at ``t_deliver_ns``."""
+
+    t_capture_ns: int
+    t_deliver_ns: int
+    result: Any
+    true_xy: tuple[float, float]
+
+
+@dataclass
+class _Kidnap:
+    t_s: float
+    to: tuple[float, float]
+    done: bool = False
+
+
+@dataclass
+class _Odometer:
+    """Encoder ticks from ``Odometry`` telemetry -> wheel angular speeds (rad/s)."""
+
+    ticks_per_rev: int
+    last: tuple[int, tuple[int, ...]] | None = None
+    wheel_rad_s: list[float] = field(default_factory=lambda: [0.0] * 4)
+
+    def feed(self, mcu_time_us: int, ticks: tuple[int, ...]) -> float | None:
+        """Speeds over the interval since the last message; returns its mid time (s, MCU)."""
+        prev, self.last = self.last, (mcu_time_us, ticks)
+        if prev is None or mcu_time_us <= prev[0]:
+            return None
+        dt = (mcu_time_us - prev[0]) / 1e6
+        k = 2 * math.pi / self.ticks_per_rev
+        self.wheel_rad_s = [_wrap_i32(b - a) * k / dt for a, b in zip(prev[1], ticks, strict=True)]
+        return (prev[0] + mcu_time_us) / 2e6
+
+
+def _wrap_i32(d: int) -> int:
+    return (d + (1 << 31)) % (1 << 32) - (1 << 31)
+
+
+class _Gyro:
+    """The fake MPU6050 behind the real driver, in simulated time."""
+
+    def __init__(self, cfg: Config, seed: int, clock: Any, rate_of_t: Any) -> None:
+        from robotd.sensors.imu import BiasCalibrator, HeadingEstimator, Mpu6050
+        from robotd.sim.fake_mpu6050 import FakeMPU6050
+
+        self.chip = FakeMPU6050(seed=seed, clock=clock.now_ns)
+        z = cfg.imu.z_sign
+
+        # Chip z reads −z_sign·ω for a CCW turn ω (see robotd.sensors.imu.heading).
+        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+            return ((0.0, 0.0, -z * rate_of_t(t_ns)), (0.0, 0.0, GRAVITY_M_S2))
+
+        self.chip.set_motion_fn(motion)
+        self.driver = Mpu6050(
+            self.chip, rate_hz=cfg.imu.rate_hz, gyro_range_dps=cfg.imu.gyro_range_dps,
+            dlpf_cfg=cfg.imu.dlpf_cfg, clock=clock,
+        )  # fmt: skip
+        self.driver.configure()
+        self.calibrator = BiasCalibrator(cfg.imu.bias_calibration_s)
+        self.heading = HeadingEstimator(z)
+        self.calibrated = False
+        self.bias_error_rad_s = math.nan
+
+    def poll(self) -> list[tuple[int, float, float]]:
+        """New samples as (t_ns, dθ/dt rad/s, θ_f rad); empty until calibrated."""
+        out = []
+        for r in self.driver.poll():
+            if not self.calibrated:
+                res = self.calibrator.add(r.t_ns, r.gyro_rad_s, r.accel_m_s2, r.temp_c)
+                if res is not None:
+                    self.heading.set_bias(res.bias_rad_s[2])
+                    true_bias = math.radians(float(self.chip.true_gyro_bias_dps[2]))
+                    self.bias_error_rad_s = res.bias_rad_s[2] - true_bias
+                    self.calibrated = True
+                continue
+            theta = self.heading.update(r.t_ns, r.gyro_rad_s[2])
+            out.append((r.t_ns, self.heading.rate_of(r.gyro_rad_s[2]), theta))
+        return out
+
+
+def _reference(seed: int, duration_s: float, rng: np.random.Generator) -> tuple[Any, _Kidnap]:
+    """Match-like motion with one kidnapping between 35 % and 65 % of the match."""
+    from robotd.sim.trajectories import kidnapping, match_random
+
+    t_k = float(rng.uniform(0.35, 0.65)) * duration_s
+    before = match_random(seed, t_k + 1.0, area=MATCH_AREA)
+    x, y, th = before.pose_at(t_k)
+    x0, y0, x1, y1 = MATCH_AREA
+    for _ in range(1000):
+        tx, ty = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
+        if KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M:
+            break
+    after = match_random(seed + 1, duration_s - t_k + 1.0, area=MATCH_AREA, start=(tx, ty, th))
+    return kidnapping(before, after, t_jump_s=t_k), _Kidnap(t_k, (tx, ty))
+
+
+def run_match(cfg: Config, duration_s: float, seed: int, plot: str | None = None) -> dict[str, Any]:
+    """Run one simulated match of ``duration_s`` seconds; the metrics as a JSON-ready dict.
+
+    Keys (at least): ``rmse_m``, ``max_err_m`` (outside the kidnapping window),
+    ``heading_rmse_deg``, ``recover_s``, ``vision_reject_frac``; see
+    :func:`robotd.sim.match_report.summarize`. ``plot``: PNG path for the paths and the
+    error over time. Raises ModelError when the CNN model is missing, ValueError for a
+    non-positive duration.
+    """
+    if not duration_s > 0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    wall0 = time.perf_counter()
+    trace = _MatchRig(cfg, duration_s, seed).run()
+    trace.wall_s = time.perf_counter() - wall0
+    result = summarize(trace)
+    if plot:
+        write_plot(plot, trace, result)
+        result["plot"] = str(plot)
+    return result
+
+
+class _MatchRig:
+    def __init__(self, cfg: Config, duration_s: float, seed: int) -> None:
+        from firmware_iface.mcu_model import McuModel
+        from robotd.sensors.clock import ManualClock
+        from robotd.sim.omni import OmniRenderer
+        from robotd.sim.world import World
+        from robotd.vision.cnn import CnnLocalizer
+
+        self.cfg, self.duration_s, self.seed = cfg, duration_s, seed
+        rng = np.random.default_rng([seed, 0x3A7C])
+        self.ref, self.kidnap = _reference(seed, duration_s, rng)
+        self.cnn = CnnLocalizer.from_config(cfg)
+        self.renderer = OmniRenderer(cfg, seed)
+        self.world = World(cfg, seed)
+        self.clock = ManualClock(T0_NS)
+        self.mcu = McuModel(
+            ticks_per_rev=cfg.drive.ticks_per_rev,
+            max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s, t_s=0.0,
+        )  # fmt: skip
+        self.odo = _Odometer(cfg.drive.ticks_per_rev)
+        # The true heading, unwrapped, at each physics step end (ns, rad): the chip senses
+        # the world at its own sample instants (less its filter delay), not at our poll.
+        self.heading_log: deque[tuple[int, float]] = deque([(T0_NS, 0.0)], maxlen=64)
+        self.gyro_period_ns = round(1e9 / cfg.imu.rate_hz)
+        self.gyro = _Gyro(cfg, seed, self.clock, self._true_rate_at)
+        self.ekf = PoseEkf.from_config(cfg)
+        self.gate = SafetyGate.from_config(cfg, self.ekf.drive)
+        self.limiter = VelocityLimiter(MotionLimits.from_config(cfg.control))
+        self.grid = Grid()
+        self.pending: deque[_Pending] = deque()
+        self.t_start_ns = T0_NS
+        self.trace = MatchTrace(duration_s=duration_s, seed=seed, kidnap_t_s=self.kidnap.t_s)
+
+    # --- time ------------------------------------------------------------------------
+
+    def _mcu_s(self, t_ns: int) -> float:
+        return (t_ns - T0_NS) / 1e9
+
+    def _step_world(self, t_ns: int) -> None:
+        """Advance MCU, world and gyro by one physics step ending at ``t_ns``."""
+        for msg in self.mcu.advance(self._mcu_s(t_ns)):
+            ticks = getattr(msg, "ticks", None)
+            if ticks is None:
+                continue
+            mid_s = self.odo.feed(msg.mcu_time_us, ticks)  # type: ignore[attr-defined]
+            self.gate.mcu_seen(t_ns)
+            if mid_s is not None and self.gyro.calibrated:
+                self.ekf.update_wheels(T0_NS + round(mid_s * 1e9), np.asarray(self.odo.wheel_rad_s))
+                self.gate.sensor_seen("odometry", t_ns)
+        self.world.step(PHYSICS_DT_S, np.asarray(self.mcu.omega, dtype=np.float64))
+        last = self.heading_log[-1][1]
+        self.heading_log.append((t_ns, last + self.world.velocity[2] * PHYSICS_DT_S))
+        self.clock.advance(PHYSICS_DT_S)
+        for t_s, rate, heading in self.gyro.poll():
+            self.ekf.update_gyro(t_s, rate, heading)
+            self.gate.sensor_seen("gyro", t_s)
+
+    def _true_heading_at(self, t_ns: int) -> float:
+        """The unwrapped true heading (rad) at ``t_ns``, linear between physics steps."""
+        log = self.heading_log
+        if t_ns <= log[0][0]:
+            return log[0][1]
+        prev = log[0]
+        for entry in log:
+            if t_ns <= entry[0]:
+                f = (t_ns - prev[0]) / max(entry[0] - prev[0], 1)
+                return prev[1] + f * (entry[1] - prev[1])
+            prev = entry
+        return log[-1][1]
+
+    def _true_rate_at(self, t_ns: int) -> float:
+        """The mean turn rate (rad/s) over the gyro sample period centred on ``t_ns``.
+
+        The world's rate is constant per 5 ms physics step, as long as a gyro sample period;
+        sampling that staircase at instants would alias (a step counted twice or skipped
+        as the chip's clock slips against ours). The average over the sample period is
+        what a real gyro's anti-alias filter delivers for a smooth motion.
+        """
+        half = self.gyro_period_ns // 2
+        a = self._true_heading_at(t_ns - half)
+        return (self._true_heading_at(t_ns + half) - a) / (2 * half / 1e9)
+
+    def run(self) -> MatchTrace:
+        from firmware_iface import messages as m
+
+        # Stand still for the gyro calibration, then kick-off at the reference start.
+        start = self.ref.pose_at(0.0)
+        self.world.kidnap(*start)
+        n_cal = math.ceil((self.cfg.imu.bias_calibration_s + CALIBRATION_MARGIN_S) / PHYSICS_DT_S)
+        for _ in range(n_cal):
+            self.mcu.handle(
+                m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
+            )
+            self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
+        if not self.gyro.calibrated:
+            raise RuntimeError("gyro calibration did not finish while the robot stood still")
+        t_start = self.t_start_ns = self.clock.now_ns()
+        self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
+        self.ekf.set_pose(t_start, *start)
+        self.gate.start(t_start)
+        self.trace.gyro_bias_error_dps = math.degrees(self.gyro.bias_error_rad_s)
+        next_capture = t_start
+        n = round(self.duration_s / PHYSICS_DT_S)
+        for k in range(n):
+            t_ns = self.clock.now_ns()
+            t_match = (t_ns - t_start) / 1e9
+            if not self.kidnap.done and t_match >= self.kidnap.t_s:
+                self.world.kidnap(*self.kidnap.to, self.world.pose[2])
+                self.kidnap.done = True
+            if k % CONTROL_EVERY == 0:
+                self._control(t_ns, t_match)
+            if t_ns >= next_capture:
+                self._capture(t_ns)
+                next_capture = t_ns + round(VISION_LATENCY_S * 1e9)
+            while self.pending and self.pending[0].t_deliver_ns <= t_ns:
+                self._deliver(self.pending.popleft())
+            if k % TRACE_EVERY == 0:
+                self._record(t_ns, t_match)
+            self._step_world(t_ns + round(PHYSICS_DT_S * 1e9))
+        self.trace.ekf_stats = self.ekf.stats.as_dict()
+        self.trace.contacts = int(getattr(self.world, "contacts", 0))
+        return self.trace
+
+    # --- pieces ----------------------------------------------------------------------
+
+    def _control(self, t_ns: int, t_match: float) -> None:
+        from firmware_iface import messages as m
+
+        est = self.ekf.estimate(t_ns)
+        self.gate.pose_seen(t_ns, est.sigma_xy_m)
+        rx, ry, rth = self.ref.pose_at(t_match)
+        vx, vy, om = self.ref.velocity_at(t_match)
+        dth = math.atan2(math.sin(rth - est.theta), math.cos(rth - est.theta))
+        want = FieldVelocity(
+            vx + TRACK_GAIN_1_S * (rx - est.x),
+            vy + TRACK_GAIN_1_S * (ry - est.y),
+            om + TRACK_HEADING_GAIN_1_S * dth,
+        )
+        want = self._avoid(want)
+        out = self.gate.apply(t_ns, self.limiter.limit(t_ns, want), est.theta)
+        if out.reason is not None:
+            self.limiter.reset(t_ns)
+            self.trace.gate_stops += 1
+        w = out.wheel_rad_s
+        self.mcu.handle(
+            m.WheelSpeeds(wheel_rad_s=(float(w[0]), float(w[1]), float(w[2]), float(w[3]))),
+            self._mcu_s(t_ns),
+        )
+
+    def _avoid(self, want: FieldVelocity) -> FieldVelocity:
+        """Steer around the other robots, as a match robot does with its obstacle detection.
+
+        The robot's own obstacle perception is not part of this project; the rig stands in
+        for it with the true relative positions (the estimator never sees them). Within
+        ``AVOID_RANGE_M`` of another robot the velocity component towards it is removed
+        and a push away is added, stronger the closer it is.
+        """
+        x, y, _ = self.world.pose
+        vx, vy = want.vx, want.vy
+        for ox, oy, r in self.world.obstacles:
+            dx, dy = x - ox, y - oy
+            d = math.hypot(dx, dy)
+            clear = d - r - self.cfg.sim.robot_radius_m
+            if d < 1e-6 or clear > AVOID_RANGE_M:
+                continue
+            nx, ny = dx / d, dy / d  # away from the other robot
+            towards = -(vx * nx + vy * ny)
+            if towards > 0:
+                vx, vy = vx + towards * nx, vy + towards * ny
+            push = AVOID_PUSH_M_S * (1.0 - max(clear, 0.0) / AVOID_RANGE_M)
+            vx, vy = vx + push * nx, vy + push * ny
+        return FieldVelocity(vx, vy, want.omega)
+
+    def _capture(self, t_ns: int) -> None:
+        x, y, th = self.world.pose
+        obstacles = list(getattr(self.world, "obstacles", ()))
+        ball = getattr(self.world, "ball", None)
+        image = self.renderer.render(x, y, th, obstacles=obstacles, ball=ball)
+        heading = self.ekf.estimate(t_ns).theta  # the line mark uses the filter's θ_f
+        result = self.cnn.infer(image, heading)
+        self.trace.infer_s.append(result.infer_s)
+        self.pending.append(_Pending(t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y)))
+
+    def _deliver(self, p: _Pending) -> None:
+        r = p.result
+        try:
+            true_cell = self.grid.cell_of(*p.true_xy)
+        except ValueError:
+            true_cell = -1
+        accepted = None
+        if r.usable:
+            accepted = self.ekf.update_cnn(p.t_capture_ns, r.probs, "cnn")
+        fix_err = math.hypot(r.xy[0] - p.true_xy[0], r.xy[1] - p.true_xy[1])
+        self.trace.fixes.append(
+            (
+                (p.t_capture_ns - self.t_start_ns) / 1e9,
+                accepted,
+                int(r.cell) == true_cell,
+                fix_err,
+                float(r.p),
+            )
+        )
+
+    def _record(self, t_ns: int, t_match: float) -> None:
+        e = self.ekf.estimate(t_ns)
+        x, y, th = self.world.pose
+        self.trace.add(
+            t_match, (x, y, th), (e.x, e.y, e.theta), e.sigma_xy_m, self.ref.pose_at(t_match)
+        )
