@@ -17,6 +17,8 @@ The link being down is not a task failure (the link retries on its own): health 
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -28,14 +30,15 @@ from firmware_iface import messages as m
 from firmware_iface.errors import LinkDownError
 from firmware_iface.link import McuLink
 from robotd.config import Config
-from robotd.daemon.supervisor import raise_if_cancelling
+from robotd.daemon.health import Component
 
 if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
 
 log = logging.getLogger(__name__)
 
-RECV_TIMEOUT_S: Final = 0.25  # wake this often to re-judge the link's health
+WATCH_HZ: Final = 20.0  # how often the link's state is judged (connect, loss, health)
+BATCH_YIELD: Final = 5  # messages handled between yields to the loop (~1 ms of work)
 # An odometry interval outside this is a reset or a lost stretch, not a speed sample.
 ODOMETRY_MAX_GAP_S: Final = 0.5
 IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, issue 4's gyro rate
@@ -77,33 +80,43 @@ class McuBridge:
         )
 
     async def run(self) -> None:
-        """The ``mcu`` task: read the link forever."""
-        comp = self.daemon.health.component("mcu")
+        """The ``mcu`` task: every MCU message, in order, as fast as they come."""
         gate = self.daemon.motion.gate
         async with McuLink(self.port, baud=self.cfg.mcu.baud, config=self._set_config()) as link:
             self.link = link
-            was_up = False
+            watch = asyncio.get_running_loop().create_task(self._watch(link), name="mcu-watch")
             try:
-                while True:
-                    raise_if_cancelling()
-                    try:
-                        msg = await link.recv(timeout_s=RECV_TIMEOUT_S)
-                    except TimeoutError:
-                        msg = None
+                n = 0
+                # recv() without a timeout: no wait_for and no Task per message (300/s);
+                # the watcher judges the link when nothing arrives.
+                async for msg in link:
                     now = time.monotonic_ns()
-                    if link.connected and not was_up:
-                        self._on_connect(link)
-                    elif was_up and not link.connected:
-                        gate.mcu_lost(now)
-                        log.warning("MCU link lost: %s", link.stats.last_error or "silent")
-                    was_up = link.connected
-                    if msg is not None:
-                        gate.mcu_seen(now)
-                        self._handle(link, msg, now)
-                    self._judge(comp, link)
+                    gate.mcu_seen(now)
+                    self._handle(link, msg, now)
+                    n += 1
+                    if n % BATCH_YIELD == 0:
+                        await asyncio.sleep(0)  # a backlog must not hog the loop
             finally:
+                watch.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watch
                 self.link = None
                 gate.mcu_lost(time.monotonic_ns())
+
+    async def _watch(self, link: McuLink) -> None:
+        """Judge the link WATCH_HZ times a second: connects, losses, health."""
+        comp = self.daemon.health.component("mcu")
+        gate = self.daemon.motion.gate
+        was_up = False
+        while True:
+            if link.connected and not was_up:
+                self._on_connect(link)
+            elif was_up and not link.connected:
+                gate.mcu_lost(time.monotonic_ns())
+                log.warning("MCU link lost: %s", link.stats.last_error or "silent")
+            was_up = link.connected
+            self._judge(comp, link)
+            await asyncio.sleep(1.0 / WATCH_HZ)
 
     def _on_connect(self, link: McuLink) -> None:
         ident = link.identity
@@ -123,10 +136,7 @@ class McuBridge:
                 }},
             )  # fmt: skip
 
-    def _judge(self, comp: object, link: McuLink) -> None:
-        from robotd.daemon.health import Component
-
-        assert isinstance(comp, Component)
+    def _judge(self, comp: Component, link: McuLink) -> None:
         st = link.stats
         comp.faults.update(
             {"rx_errors": st.rx_errors, "lost_frames": st.lost_frames, "mcu_resets": st.mcu_resets,
@@ -160,6 +170,8 @@ class McuBridge:
                 # McuImuSource maps the MCU clock itself (it also handles MCU reboots).
                 source.feed(msg.mcu_time_us, msg.gyro, msg.accel, msg.temp, rx_t_ns=now_ns)  # type: ignore[attr-defined]
         elif isinstance(msg, m.Buttons):
+            # The count is cumulative since the MCU booted; the first report after we
+            # connect is the baseline (presses before the daemon ran are not replayed).
             if self._presses is not None and msg.heading_presses != self._presses:
                 log.info("heading-offset button pressed on the robot")
                 self.daemon.set_heading(math.pi / 2)
@@ -174,7 +186,7 @@ class McuBridge:
         elif isinstance(msg, m.Identity) and msg.nonce == 0:
             self.resets_seen += 1
             self._prev_odo = None
-            self._presses = None
+            self._presses = 0  # the press counter restarts with the MCU
             log.warning("MCU reset itself (reset cause %s)", msg.reset_cause)
 
     def _odometry(self, link: McuLink, msg: m.Odometry, now_ns: int) -> None:

@@ -125,8 +125,10 @@ class Motion:
         comp = self.daemon.health.component("control")
         comp.latencies["jitter"] = self.loop.jitter
         comp.ok()
-        async for tick_ns in self.loop:
-            wheels = self.step(tick_ns)
+        async for _tick_ns in self.loop:
+            # The actual time, not the scheduled tick: a command stamped between the two
+            # would otherwise look like it came from the future and count as expired.
+            wheels = self.step(time.monotonic_ns())
             self.last_wheels = wheels
             await self.daemon.mcu.send_wheels(wheels)
             comp.tick("ticks")

@@ -151,7 +151,7 @@ class Daemon:
         """Ask :meth:`run` to stop (callable from signal handlers; idempotent)."""
         if not self._stop.is_set():
             self.stop_reason = reason
-            self.motion.stop_now("shutdown: " + reason)  # motors first, before any await
+            self.motion.stop("shutdown: " + reason)  # motors first, before any await
             self._stop.set()
 
     async def run(self, *, duration_s: float | None = None, signals: bool = True) -> None:

@@ -137,12 +137,15 @@ class SimRobot:
         if self.camera_unplugged:
             raise CameraUnplugged("simulated camera unplugged")
         with self._lock:
-            x, y, th = self.world.pose
-            obstacles = list(getattr(self.world, "obstacles", ()))
-            ball = getattr(self.world, "ball", None)
+            w = self.world
+            x, y, th = w.pose
+            obstacles, ball, lighting = w.obstacles, w.ball, w.lighting
         if self._renderer is None:
             raise HardwareError("SimRobot was made with render=False or not started")
-        image: np.ndarray = self._renderer.render(x, y, th, obstacles=obstacles, ball=ball)
+        # One scene and the world's slowly drifting light for the whole run, like a match.
+        image: np.ndarray = self._renderer.render(
+            x, y, th, obstacles=obstacles, ball=ball, variant=w.scene_variant, lighting=lighting
+        )
         self.frames_rendered += 1
         return image
 

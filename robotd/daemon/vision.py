@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 MODEL_RETRY_S: Final = 5.0
+SHIPPED_MODEL: Final = "models/robotd-cnn.onnx"
 INFER_THREAD_PREFIX: Final = "robotd-infer"
 PROB_DECIMALS: Final = 5  # 108 probabilities per frame: enough digits, a third of the bytes
 
@@ -48,10 +49,9 @@ def model_problem(cfg: Config) -> str | None:
     except ModelError as err:
         path = resolve_model_path(cfg.vision.model)
         if not path.is_file():
-            return (
-                f"model missing: {path}; run `robotd train` to make it "
-                "(or point [vision] model at the shipped models/robotd-cnn.onnx)"
-            )
+            shipped = resolve_model_path(SHIPPED_MODEL)
+            hint = "" if path == shipped else f" (or point [vision] model at {shipped})"
+            return f"model missing: {path}; run `robotd train` to make it{hint}"
         return str(err)
     return None
 
@@ -128,6 +128,10 @@ class VisionTask:
                     cam_comp.failed(str(err))
                     cam_comp.fault("frame_timeouts")
                     continue
+                except HardwareError as err:  # the source gave up: restart it (supervisor)
+                    cam_comp.failed(f"camera lost: {err}")
+                    cam_comp.fault("camera_lost")
+                    raise
                 cam_comp.ok()
                 cam_comp.tick("frames")
                 if self.localizer is None:

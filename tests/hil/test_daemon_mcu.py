@@ -202,6 +202,8 @@ async def test_mcu_reset_mid_run_keeps_the_pose_and_recovers(rig: Rig) -> None:
 
 async def test_heading_button_on_the_robot_sets_the_heading(rig: Rig) -> None:
     await rig.cmd(cmd="set_pose", x=2.0, y=2.0, theta=0.3)
+    # the first BUTTONS report is the baseline of the MCU's cumulative press counter
+    await until(lambda: rig.daemon.mcu._presses is not None, what="a BUTTONS report")
     rig.mcu.press_heading_button(True)
     rig.mcu.press_heading_button(False)
     await until(
@@ -216,7 +218,17 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     await rig.cmd(cmd="velocity", vx=0.0, vy=0.4, omega=0.0, timeout=5.0)
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) > 3.0, what="motion")
     n = len(rig.mcu.received)
-    rig.daemon.request_stop("SIGTERM")  # what the signal handler calls
-    await until(lambda: len(rig.mcu.received) > n, what="a frame after the stop")
-    first = next(msg for _t, msg in list(rig.mcu.received)[n:] if isinstance(msg, m.WheelSpeeds))
-    assert first.wheel_rad_s == (0.0, 0.0, 0.0, 0.0)
+    rig.daemon.request_stop("SIGTERM")  # what the signal handler calls, synchronously
+
+    def after_stop() -> list[tuple[float, ...]]:
+        return [msg.wheel_rad_s for _t, msg in list(rig.mcu.received)[n:]
+                if isinstance(msg, m.WheelSpeeds)]  # fmt: skip
+
+    zero = (0.0, 0.0, 0.0, 0.0)
+    await until(lambda: zero in after_stop(), what="a zero wheel command")
+    await asyncio.sleep(0.2)
+    cmds = after_stop()
+    # frames already on the wire may land first; from the first zero on, only zeros
+    assert all(c == zero for c in cmds[cmds.index(zero) :]), cmds
+    assert len(cmds) - cmds.index(zero) <= 3  # and the stop came before anything else
+    await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) < 0.05, what="stop")

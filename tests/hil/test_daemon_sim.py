@@ -1,0 +1,140 @@
+"""HIL: the daemon against the whole simulated robot (SimRobot: World + simulated MCU on a
+pty + fake MPU6050 on the driver's I2C path + rendered omni camera), as `robotd sim` runs it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import pytest
+import zmq
+import zmq.asyncio
+
+from robotd.config import load_config
+from robotd.daemon.service import Daemon
+from robotd.daemon.simrobot import SimRobot
+from robotd.net.commands import request
+from robotd.net.schema import load_schema
+from robotd.vision.cnn import resolve_model_path
+
+WAIT_S = 8.0
+CAMERA_FPS = 10  # the renderer is the costliest thing here; the tests need frames, not many
+
+
+async def until(predicate, timeout_s: float = WAIT_S, what: str = "condition") -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not predicate():
+        if loop.time() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
+def sim_config(*extra: str):
+    return load_config(
+        env={},
+        overrides=[
+            "net.pub_endpoint=tcp://127.0.0.1:*", "net.cmd_endpoint=tcp://127.0.0.1:*",
+            f"camera.fps={CAMERA_FPS}", "imu.bias_calibration_s=0.3", "sim.opponents=0",
+            *extra,
+        ],
+    )  # fmt: skip
+
+
+@contextlib.asynccontextmanager
+async def _running(cfg) -> AsyncIterator[Daemon]:
+    ctx = zmq.asyncio.Context()
+    sim = await asyncio.to_thread(SimRobot, cfg)
+    daemon = await asyncio.to_thread(Daemon, cfg, sim=sim, context=ctx)
+    task = asyncio.create_task(daemon.run(signals=False))
+    try:
+        await asyncio.wait_for(daemon.ready.wait(), WAIT_S)
+        yield daemon
+    finally:
+        daemon.request_stop("test over")
+        await asyncio.wait_for(task, WAIT_S)
+        ctx.destroy(linger=0)
+
+
+@pytest.fixture
+async def no_model(tmp_path: Path) -> AsyncIterator[Daemon]:
+    async with _running(sim_config(f"vision.model={tmp_path / 'absent.onnx'}")) as d:
+        yield d
+
+
+async def cmd(d: Daemon, **command: object) -> dict:
+    assert d.cmd is not None
+    return await request(d.cmd.endpoint, command, context=d._ctx)
+
+
+async def test_without_a_model_health_says_why_and_poses_still_flow(no_model: Daemon, tmp_path):
+    d = no_model
+    vision = d.health.component("vision")
+    assert vision.state == "failed"
+    assert vision.reason is not None and vision.reason.startswith("model missing: ")
+    assert str(tmp_path / "absent.onnx") in vision.reason and "robotd train" in vision.reason
+    seq0 = d.pose_seq
+    await until(lambda: d.health.component("camera").state == "ok", what="camera frames")
+    await until(lambda: d.pose_seq > seq0 + 30, what="poses")
+    msg = d.health_message()
+    assert msg["components"]["vision"]["state"] == "failed"
+    assert msg["status"].startswith("failed - ") and "model missing" in msg["status"]
+
+
+async def test_goto_moves_the_simulated_robot_to_the_goal(no_model: Daemon) -> None:
+    d = no_model
+    assert d.sim is not None
+    await until(lambda: d.imu.samples > 20, what="calibrated gyro")
+    x, y, th = d.sim.pose
+    assert (await cmd(d, cmd="set_pose", x=x, y=y, theta=th))["ok"]
+    assert (await cmd(d, cmd="start"))["ok"]
+    gx, gy = x + 0.5, y - 0.3
+    reply = await cmd(d, cmd="goto", x=gx, y=gy, theta=th)
+    assert reply["ok"], reply
+    await until(lambda: d.motion.goals_reached >= 1, what="goal reached")
+    tx, ty, _ = d.sim.pose  # the world's ground truth, not the filter's belief
+    assert math.hypot(tx - gx, ty - gy) < 0.15
+
+
+async def test_camera_gone_and_back(no_model: Daemon) -> None:
+    d = no_model
+    assert d.sim is not None
+    cam = d.health.component("camera")
+    await until(lambda: cam.state == "ok", what="camera ok")
+    d.sim.unplug_camera()
+    await until(lambda: d.health.component("vision").restarts >= 1 or cam.state == "failed",
+                what="camera failure noticed")  # fmt: skip
+    seq = d.pose_seq
+    await until(lambda: d.pose_seq > seq + 20, what="poses while the camera is gone")
+    d.sim.replug_camera()
+    await until(lambda: cam.state == "ok" and cam.rate_hz("frames") > 0, what="camera back")
+    assert d.health.component("publisher").state == "ok"
+
+
+@pytest.mark.skipif(
+    not resolve_model_path("models/robotd-cnn.onnx").is_file(),
+    reason="the shipped CNN model models/robotd-cnn.onnx is not built yet (robotd train)",
+)
+async def test_with_the_shipped_model_cnn_results_are_published() -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    async with _running(sim_config()) as d:
+        assert d.pub is not None
+        sub = d._ctx.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.connect(d.pub.endpoint)
+        sub.subscribe(b"cnn")
+        try:
+            _topic, payload = await asyncio.wait_for(sub.recv_multipart(), WAIT_S)
+        finally:
+            sub.close()
+        msg = json.loads(payload)
+        defs = load_schema()["$defs"]
+        jsonschema.Draft202012Validator({"$ref": "#/$defs/cnn", "$defs": defs}).validate(msg)
+        assert len(msg["probs"]) == 108
+        vision = d.health.component("vision")
+        await until(lambda: "frame_to_pose" in vision.latencies, what="a frame-to-pose latency")
