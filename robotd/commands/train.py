@@ -60,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--heading-noise-deg", type=float, default=2.0, help="gyro jitter in training")
     t.add_argument("--label-sigma-m", type=float, default=0.0, help=">0: soft labels")
     t.add_argument("--monitor", choices=("val_loss", "loss"), default="val_loss")
+    t.add_argument("--schedule", choices=("cosine", "plateau"), default="cosine", help="lr")
     t.add_argument("--seed", type=int, default=0, help="weights init, shuffling, split")
     t.add_argument("--threads", type=int, default=2, help="torch threads")
     t.add_argument("--work-dir", help="checkpoint + log (default: <cache-dir>/runs/<tag>)")
@@ -85,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     cv2.setNumThreads(1)  # torch owns the cores; OpenCV's pool would fight it
     cfg = config_from_args(args)
-    if args.frames < 100:
-        raise ConfigError(f"--frames {args.frames}: need at least 100 frames")
+    if args.frames < 20:
+        raise ConfigError(f"--frames {args.frames}: need at least 20 frames (10 % validate)")
     w, length = args.line_mark or (cfg.vision.line_mark_width_px, cfg.vision.line_mark_length_px)
     settings = TrainSettings(
         input_px=args.input_px,
@@ -99,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         max_epochs=args.epochs,
         max_minutes=args.max_minutes,
         monitor=args.monitor,
+        schedule=args.schedule,
         heading_noise_deg=args.heading_noise_deg,
         label_sigma_m=args.label_sigma_m,
         seed=args.seed,

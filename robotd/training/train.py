@@ -36,7 +36,8 @@ from robotd.vision.linemark import Encoding
 
 CHECKPOINT = "checkpoint.pt"
 LOG = "train_log.jsonl"
-RESUME_MAY_CHANGE = frozenset({"max_epochs", "max_minutes", "threads"})  # caps, not the recipe
+# Caps, not the recipe, may change on resume (max_epochs too, unless it shapes the cosine).
+RESUME_MAY_CHANGE = frozenset({"max_minutes", "threads"})
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,8 @@ class TrainSettings:
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 0.0
-    lr_patience: int = 2  # halve the learning rate after this many epochs without a new best
+    schedule: str = "cosine"  # "cosine": lr -> 0 over max_epochs (per step); "plateau": halve
+    lr_patience: int = 2  # plateau: halve after this many epochs without a new best
     max_epochs: int = 60
     max_minutes: float = 30.0
     stop_delta: float = 0.001  # the paper's rule: |Δloss| < 0.001 ...
@@ -196,7 +198,14 @@ def train(
     if bf16:
         net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     opt = torch.optim.Adam(net.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
+    if settings.schedule not in ("cosine", "plateau"):
+        raise ValueError(f"schedule {settings.schedule!r}: choose 'cosine' or 'plateau'")
+    steps_per_epoch = math.ceil(len(train_set) / settings.batch_size)
+    # Epoch-based (not time-based) so that a run's result does not depend on machine load.
+    cosine = torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, T_max=max(settings.max_epochs * steps_per_epoch, 1)
+    )
+    plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt, factor=0.5, patience=max(settings.lr_patience, 1)
     )
     rng = np.random.default_rng(settings.seed + 1)
@@ -210,7 +219,9 @@ def train(
         differ = {
             k: v
             for k, v in ck["settings"].items()
-            if now.get(k) != v and k not in RESUME_MAY_CHANGE
+            if now.get(k) != v
+            and k not in RESUME_MAY_CHANGE
+            and not (k == "max_epochs" and settings.schedule == "plateau")
         }
         if differ:
             raise ValueError(
@@ -219,7 +230,8 @@ def train(
             )
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
+        cosine.load_state_dict(ck["cosine"])
+        plateau.load_state_dict(ck["plateau"])
         history = [EpochRecord(**h) for h in ck["history"]]
         best_state, best_value, best_epoch = ck["best_state"], ck["best_value"], ck["best_epoch"]
         elapsed = ck["elapsed"]
@@ -249,6 +261,8 @@ def train(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if settings.schedule == "cosine":
+                cosine.step()
             tot += float(loss.detach()) * len(b.cell)
             correct += int((logits.argmax(dim=1) == torch.from_numpy(b.cell)).sum())
             n += len(b.cell)
@@ -259,8 +273,8 @@ def train(
         rec = EpochRecord(epoch, tot / n, correct / n, val_loss, val_acc, round(dt, 1), lr_now)
         history.append(rec)
         value = rec.val_loss if settings.monitor == "val_loss" else rec.loss
-        if settings.lr_patience > 0:
-            sched.step(value)
+        if settings.schedule == "plateau":
+            plateau.step(value)
         if value < best_value:
             best_value, best_epoch = value, epoch
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
@@ -276,7 +290,8 @@ def train(
                 "settings": asdict(settings),
                 "model": net.state_dict(),
                 "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
+                "cosine": cosine.state_dict(),
+                "plateau": plateau.state_dict(),
                 "history": [asdict(h) for h in history],
                 "best_state": best_state,
                 "best_value": best_value,

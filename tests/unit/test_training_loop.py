@@ -115,6 +115,7 @@ def test_train_learns_checkpoints_and_resumes(tmp_path: Path) -> None:
         bf16=False,
         seed=0,
         threads=1,
+        schedule="plateau",
     )
     logs: list[str] = []
     res = train(frames, s, tmp_path, log=logs.append)
@@ -131,6 +132,18 @@ def test_train_learns_checkpoints_and_resumes(tmp_path: Path) -> None:
     assert any("resumed" in m for m in logs)
     with pytest.raises(ValueError, match="other settings"):
         train(frames, replace(s, lr=0.5), tmp_path, resume=True, log=logs.append)
+
+
+def test_cosine_schedule_reaches_zero(tmp_path: Path) -> None:
+    s = TrainSettings(
+        input_px=PX, encoding="none", batch_size=50, lr=1e-3, max_epochs=2,
+        heading_noise_deg=0.0, bf16=False, threads=1, label_sigma_m=0.2,
+    )  # fmt: skip
+    res = train(synthetic_frames(100, 2), s, tmp_path, log=lambda m: None)
+    # lr is logged at the end of each epoch: half-way down the cosine, then at 0.
+    assert [h.lr for h in res.history] == pytest.approx([5e-4, 0.0], abs=1e-9)
+    with pytest.raises(ValueError, match="other settings"):
+        train(synthetic_frames(100, 2), replace(s, max_epochs=3), tmp_path, resume=True)
 
 
 def test_train_rejects_wrong_image_size(tmp_path: Path) -> None:
