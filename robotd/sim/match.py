@@ -54,8 +54,9 @@ VISION_LATENCY_S = 0.08  # capture -> CNN answer on the robot's NUC: ~12 fixes p
 CALIBRATION_MARGIN_S = 0.3  # still time beyond imu.bias_calibration_s before kick-off
 TRACK_GAIN_1_S = 2.0  # reference tracking: field velocity per metre of error
 TRACK_HEADING_GAIN_1_S = 3.0
-AVOID_RANGE_M = 0.5  # clearance (m, rim to rim) at which the driver starts to steer away
-AVOID_PUSH_M_S = 1.0  # push away at contact
+AVOID_RANGE_M = 0.8  # clearance (m, rim to rim) at which the driver starts to steer away
+AVOID_PUSH_M_S = 2.0  # speed away from another robot at contact
+AVOID_LOOKAHEAD_S = 0.4  # steer away from where the other robot will be
 KIDNAP_MIN_M, KIDNAP_MAX_M = 2.5, 5.0
 MATCH_AREA = (0.75, 0.75, 6.0, 8.25)  # x0, y0, x1, y1 (m): inside the 6.75 x 9 m grid
 GRAVITY_M_S2 = 9.80665
@@ -340,7 +341,10 @@ class _MatchRig:
         """
         x, y, _ = self.world.pose
         vx, vy = want.vx, want.vy
-        for ox, oy, r in self.world.obstacles:
+        t = self.world.t_s
+        for opp in getattr(self.world, "opponents", ()):
+            ox, oy, _ = opp.pose_at(t + AVOID_LOOKAHEAD_S)
+            r = opp.radius_m
             dx, dy = x - ox, y - oy
             d = math.hypot(dx, dy)
             clear = d - r - self.cfg.sim.robot_radius_m
