@@ -72,10 +72,12 @@ def run(args: argparse.Namespace) -> int:
         return _report(cfg, args)
     from robotd.daemon import Daemon
     from robotd.daemon.logs import setup_logging
-    from robotd.daemon.simrobot import SimRobot
+    from robotd.daemon.simproc import SimRobotProcess
 
     setup_logging(cfg.log.level, stream=sys.stderr if args.json else None)
-    daemon = Daemon(cfg, sim=SimRobot(cfg))
+    # The simulator runs in a child process, as the robot's devices are outside the NUC's
+    # daemon: rendering must not compete with the event loop for the GIL.
+    daemon = Daemon(cfg, sim=SimRobotProcess(cfg))
     print(
         f"robotd sim: simulated robot (seed {cfg.sim.seed}); poses on {cfg.net.pub_endpoint}, "
         f"commands on {cfg.net.cmd_endpoint}; watch with `robotd echo`",

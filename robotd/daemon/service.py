@@ -51,7 +51,7 @@ from robotd.net.schema import (
 from robotd.net.security import CommandSecurity
 
 if TYPE_CHECKING:
-    from robotd.daemon.simrobot import SimRobot
+    from robotd.daemon.simrobot import SimHardware
     from robotd.fusion.types import PoseEstimate
 
 log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ class Daemon:
         self,
         cfg: Config,
         *,
-        sim: SimRobot | None = None,
+        sim: SimHardware | None = None,
         notifier: SdNotifier | None = None,
         context: zmq.asyncio.Context | None = None,
     ) -> None:

@@ -24,12 +24,13 @@ import dataclasses
 import logging
 import threading
 import time
-from typing import Any, Final
+from typing import Any, Final, Protocol
 
 import numpy as np
 
 from robotd.config import Config
 from robotd.errors import HardwareError
+from robotd.sensors.camera.base import DeviceGoneError
 
 log = logging.getLogger(__name__)
 
@@ -37,14 +38,48 @@ PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly 
 GRAVITY_M_S2: Final = 9.80665
 
 
-class CameraUnplugged(HardwareError):
+class SimHardware(Protocol):
+    """What the daemon uses of a simulated robot (SimRobot, or simproc.SimRobotProcess)."""
+
+    mcu_port: str
+    imu_bus: Any
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Ground truth (x, y, θ)."""
+        ...
+
+    async def start(self) -> None:
+        """Start the simulation."""
+
+    async def close(self) -> None:
+        """Stop it."""
+
+    def make_camera(self) -> Any:
+        """A frame source of the simulated camera."""
+
+    def unplug_camera(self) -> None:
+        """Fault: the camera stops delivering."""
+
+    def replug_camera(self) -> None:
+        """The camera comes back."""
+
+
+class CameraUnplugged(DeviceGoneError):
     """The simulated camera is unplugged (a test's fault injection)."""
 
 
 class SimRobot:
     """World + simulated MCU + fake MPU6050 + rendered camera; ``start``/``close`` it."""
 
-    def __init__(self, cfg: Config, *, seed: int | None = None, render: bool = True) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        seed: int | None = None,
+        render: bool = True,
+        state_out: np.ndarray | None = None,
+    ) -> None:
         from firmware_iface.sim_mcu import SimulatedMcu
         from robotd.sim.fake_mpu6050 import FakeMPU6050
         from robotd.sim.world import World
@@ -60,6 +95,9 @@ class SimRobot:
             seed=self.seed,
         )
         self._render_enabled = render
+        # (x, y, θ, ω, t_s) of the world after each physics step, for a parent process
+        # (simproc.py) that reads the truth from shared memory.
+        self._state_out = state_out
         self._renderer: Any = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -124,6 +162,9 @@ class SimRobot:
             with self._lock:
                 self.world.step(dt, wheels)
                 _vx, _vy, omega = self.world.velocity
+                if self._state_out is not None:
+                    x, y, th = self.world.pose
+                    self._state_out[:] = (x, y, th, omega, self.world.t_s)
             self.imu_bus.set_motion(
                 gyro_rad_s=(0.0, 0.0, z_chip * float(omega)),
                 accel_m_s2=(0.0, 0.0, GRAVITY_M_S2),

@@ -81,6 +81,7 @@ class VisionTask:
         self.cnn_seq = 0
         self.results = 0
         self.accepted = 0
+        self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
         self._next_model_try = 0.0
 
     async def check_model(self) -> None:
@@ -132,8 +133,10 @@ class VisionTask:
                     cam_comp.failed(f"camera lost: {err}")
                     cam_comp.fault("camera_lost")
                     raise
+                received_ns = time.monotonic_ns()
                 cam_comp.ok()
                 cam_comp.tick("frames")
+                cam_comp.latency_ms("capture_to_daemon", (received_ns - frame.t_ns) / 1e6)
                 if self.localizer is None:
                     if time.monotonic() >= self._next_model_try:
                         await asyncio.to_thread(self._load_model)
@@ -142,13 +145,13 @@ class VisionTask:
                     if self.localizer is None:
                         comp.failed(self.problem or "model not loaded")
                         continue
-                await self._process(frame)
+                await self._process(frame, received_ns)
                 comp.ok()
         finally:
             self.camera = None
             await asyncio.to_thread(camera.close)
 
-    async def _process(self, frame: Frame) -> None:
+    async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None
         d = self.daemon
         comp = d.health.component("vision")
@@ -163,6 +166,8 @@ class VisionTask:
         comp.tick("results")
         comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)
         comp.latency_ms("infer", (done_ns - start_ns) / 1e6)
+        comp.latency_ms("onnx", result.infer_s * 1e3)
+        self.onnx_s_total += result.infer_s
         accepted = False
         if result.usable:
             accepted = d.ekf.update_position(frame.t_ns, result.xy, result.cov, "cnn")
@@ -176,7 +181,9 @@ class VisionTask:
         d.publish_pose()
         pub_ns = time.monotonic_ns()
         comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
-        comp.latency_ms("overhead", ((start_ns - frame.t_ns) + (pub_ns - done_ns)) / 1e6)
+        # The daemon's own share: from the frame reaching the daemon to the pose out.
+        comp.latency_ms("received_to_pose", (pub_ns - received_ns) / 1e6)
+        comp.latency_ms("overhead", ((start_ns - received_ns) + (pub_ns - done_ns)) / 1e6)
 
     def _message(
         self, frame: Frame, theta_f: float, r: CnnResult, accepted: bool, done_ns: int

@@ -1,0 +1,228 @@
+"""Benchmark stages of the daemon: a simulated real-time run, and its hot paths.
+
+``daemon.realtime`` runs :class:`robotd.daemon.Daemon` against the simulated robot in real
+time (camera at 30 fps, the shipped model when it exists) for RUN_S seconds after a
+WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
+
+- ``frame_to_pose_p99_ms``: capture of a frame -> the pose that includes its CNN fix is
+  published (target <= 15 ms). In simulation the capture -> daemon part is the simulated
+  camera's render time (``capture_to_daemon_*``), so ``received_to_pose_*`` (frame handed
+  to the daemon -> pose out: heading lookup, executor, pre-processing, onnxruntime, EKF
+  replay, publish) is the daemon's own share; ``overhead_*`` is that without the executor;
+- ``pose_rate_hz``: poses published per second (target >= 100), the 100 Hz stream plus
+  one right after each CNN fix; ``periodic_pose_rate_hz``: the 100 Hz stream alone;
+- ``control_jitter_p99_ms``: lateness of the 100 Hz control ticks (target <= 2 ms);
+- ``daemon_cpu_pct``: CPU of the daemon's own threads (event loop, IMU driver, inference
+  executor less the time inside onnxruntime, default executor) as % of one core (target
+  <= 60); the simulator's threads (renderer = the camera, physics, MCU) are left out;
+- ``rss_mb``: the whole process's resident memory, simulator included (target <= 300).
+
+The stage's timing is the run itself (one call). The other stages time one control tick,
+one pose publication and one health message on a daemon that is not running.
+Run them with ``robotd bench --area daemon`` or ``python -m robotd.bench.daemon``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Final
+
+from robotd.bench.core import Stage
+from robotd.config import Config, load_config
+from robotd.daemon.health import LatencyStats
+
+WARMUP_S: Final = 4.0  # calibration, model load, the first frames
+RUN_S: Final = 12.0
+KEEP_ALL: Final = 1_000_000  # latency windows large enough to keep every sample
+# Left out of the daemon's CPU: the camera's grab thread only waits for the simulator
+# process's render here (a real V4L2 grab would decode MJPG in it: see the report).
+SIM_THREADS: Final = ("robotd-camera", "sim-mcu", "robotd-sim-physics")
+TARGETS: Final = {
+    "frame_to_pose_p99_ms": ("<=", 15.0),
+    "received_to_pose_p99_ms": ("<=", 15.0),
+    "pose_rate_hz": (">=", 100.0),
+    "control_jitter_p99_ms": ("<=", 2.0),
+    "daemon_cpu_pct": ("<=", 60.0),
+    "rss_mb": ("<=", 300.0),
+}
+
+
+def bench_config(**sections: dict[str, Any]) -> Config:
+    """The simulated robot on free local ports (the benchmark must not collide with a daemon)."""
+    cfg = load_config(env={}, overrides=["net.pub_endpoint=tcp://127.0.0.1:*",
+                                          "net.cmd_endpoint=tcp://127.0.0.1:*"])  # fmt: skip
+    for name, values in sections.items():
+        cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
+    return cfg
+
+
+def _thread_cpu_s(thread: threading.Thread) -> float:
+    if thread.ident is None or not thread.is_alive():
+        return 0.0
+    try:
+        return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+    except (OSError, AttributeError):
+        return 0.0
+
+
+def _daemon_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if not t.name.startswith(SIM_THREADS)]
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+async def _realtime_run(cfg: Config, warmup_s: float, run_s: float) -> dict[str, Any]:
+    from robotd.daemon.service import Daemon
+    from robotd.daemon.simproc import SimRobotProcess
+
+    sim = SimRobotProcess(cfg)
+    daemon = await asyncio.to_thread(Daemon, cfg, sim=sim)
+    task = asyncio.create_task(daemon.run(signals=False))
+    await asyncio.wait_for(daemon.ready.wait(), 30.0)
+    await asyncio.sleep(warmup_s)
+    # From here on every sample is kept (the health windows hold only the last 512).
+    vision = daemon.health.component("vision")
+    for name in ("frame_to_pose", "received_to_pose", "overhead", "onnx"):
+        vision.latencies[name] = LatencyStats(KEEP_ALL)
+    camera = daemon.health.component("camera")
+    camera.latencies["capture_to_daemon"] = LatencyStats(KEEP_ALL)
+    daemon.motion.loop.jitter = LatencyStats(KEEP_ALL)
+    daemon.health.component("control").latencies["jitter"] = daemon.motion.loop.jitter
+    threads = _daemon_threads()
+    cpu0 = {t: _thread_cpu_s(t) for t in threads}
+    onnx0, poses0, frames0 = daemon.vision.onnx_s_total, daemon.pose_seq, sim.frames_rendered
+    ticks0 = daemon.pose_loop.ticks
+    t0 = time.monotonic()
+    await asyncio.sleep(run_s)
+    elapsed = time.monotonic() - t0
+    cpu_s = sum(_thread_cpu_s(t) - c for t, c in cpu0.items())
+    onnx_s = daemon.vision.onnx_s_total - onnx0
+    out: dict[str, Any] = {
+        "run_s": elapsed,
+        "pose_rate_hz": (daemon.pose_seq - poses0) / elapsed,
+        "control_jitter_p99_ms": daemon.motion.loop.jitter.summary()["p99"],
+        "control_jitter_p50_ms": daemon.motion.loop.jitter.summary()["p50"],
+        "control_ticks_skipped": daemon.motion.loop.skipped,
+        "frames_rendered": sim.frames_rendered - frames0,
+        "cnn_results": vision.latencies["onnx"].summary()["n"],
+        "onnx_ms_p50": vision.latencies["onnx"].summary()["p50"],
+        "daemon_cpu_pct": 100.0 * (cpu_s - onnx_s) / elapsed,
+        "daemon_cpu_with_inference_pct": 100.0 * cpu_s / elapsed,
+        "rss_mb": _rss_mb(),
+        "vision_state": vision.state,
+        "vision_reason": vision.reason,
+        "ekf_replays": daemon.ekf.stats.replays,
+    }
+    f2p = vision.latencies["frame_to_pose"].summary()
+    out["frame_to_pose_p99_ms"] = f2p["p99"] if f2p["n"] else None
+    out["frame_to_pose_p50_ms"] = f2p["p50"] if f2p["n"] else None
+    for key, stats in (
+        ("received_to_pose", vision.latencies["received_to_pose"]),
+        ("overhead", vision.latencies["overhead"]),
+        ("capture_to_daemon", camera.latencies["capture_to_daemon"]),
+    ):
+        summary = stats.summary()
+        out[f"{key}_p50_ms"] = summary["p50"] if summary["n"] else None
+        out[f"{key}_p99_ms"] = summary["p99"] if summary["n"] else None
+    out["periodic_pose_rate_hz"] = (daemon.pose_loop.ticks - ticks0) / elapsed
+    daemon.request_stop("benchmark over")
+    await task
+    return out
+
+
+def realtime_metrics(
+    cfg: Config | None = None, *, warmup_s: float = WARMUP_S, run_s: float = RUN_S
+) -> dict[str, Any]:
+    """Run the daemon against the simulated robot in real time; the metrics above."""
+    return asyncio.run(_realtime_run(cfg or bench_config(), warmup_s, run_s))
+
+
+def _realtime_stage() -> Stage:
+    result: dict[str, Any] = {}
+
+    def setup() -> Callable[[], Any]:
+        def run() -> None:
+            result.clear()
+            result.update(realtime_metrics())
+
+        return run
+
+    return Stage("daemon.realtime", setup, n=1, warmup=0, extra=lambda: dict(result))
+
+
+def _idle_daemon() -> Any:
+    from robotd.daemon.service import Daemon
+
+    cfg = bench_config(vision={"method": "none"})
+    return Daemon(cfg)
+
+
+def _control_tick() -> Callable[[], Any]:
+    d = _idle_daemon()
+    d.motion.start()
+    d.ekf.set_pose(time.monotonic_ns(), 2.0, 3.0, 0.5)
+    d.motion.ctl.goto(time.monotonic_ns(), 4.0, 5.0, 1.0)
+    return lambda: d.motion.step(time.monotonic_ns())
+
+
+def _pose_publish() -> Callable[[], Any]:
+    import zmq.asyncio
+
+    from robotd.net.publisher import Publisher
+
+    d = _idle_daemon()
+    d.pub = Publisher("tcp://127.0.0.1:*", context=zmq.asyncio.Context())
+    d.ekf.set_pose(time.monotonic_ns(), 2.0, 3.0, 0.5)
+    return d.publish_pose
+
+
+def _health_message() -> Callable[[], Any]:
+    from robotd.net.schema import encode
+
+    d = _idle_daemon()
+    for name in ("mcu", "imu", "camera", "vision", "control", "publisher"):
+        d.health.component(name).tick("x")
+    return lambda: encode(d.health_message())
+
+
+def stages() -> list[Stage]:
+    """The real-time run, then one control tick, one pose publication, one health message."""
+    return [
+        _realtime_stage(),
+        Stage("daemon.control_tick", _control_tick, n=2000, warmup=100),
+        Stage("daemon.pose_publish", _pose_publish, n=2000, warmup=100),
+        Stage("daemon.health_message", _health_message, n=200, warmup=10),
+    ]
+
+
+def main() -> int:
+    """``python -m robotd.bench.daemon [--json]``: the real-time metrics against the targets."""
+    from robotd.commands.common import print_json_line, print_table
+
+    metrics = realtime_metrics()
+    rows = []
+    for key, (op, target) in TARGETS.items():
+        value = metrics.get(key)
+        ok = None if value is None else (value <= target if op == "<=" else value >= target)
+        rows.append([key, value, f"{op} {target:g}", {None: "n/a", True: "ok", False: "MISS"}[ok]])
+    print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}")
+    print_table(["metric", "value", "target", ""], rows)
+    if "--json" in sys.argv:
+        print_json_line(metrics)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,204 @@
+"""The simulated robot in a child process: what `robotd sim` and the benchmark run against.
+
+Rendering the omni image costs most of a core; in the daemon's process it would compete
+with the event loop for the GIL and no control-loop timing measured there would mean
+anything. A real robot's camera, MCU and motors are other devices, so here they are
+another process:
+
+- child: :class:`robotd.sim.world.World`, the physics thread, the simulated MCU on a pty
+  (firmware_iface.sim_mcu) and the :class:`robotd.sim.omni.OmniRenderer`. It writes the
+  robot's true pose and turn rate into shared memory continuously and renders a frame into
+  shared memory on request;
+- parent (the daemon's process): the fake MPU6050 on the driver's I2C path, whose true
+  turn rate is read from the shared memory at each sample time (``set_motion_fn``), and the
+  ``sim`` camera, whose render callable asks the child for the frame at the capture time.
+
+CLOCK_MONOTONIC is one clock for every process on Linux, so the child's and the parent's
+``time.monotonic_ns()`` stamps agree. :class:`SimRobotProcess` has the interface of
+:class:`robotd.daemon.simrobot.SimRobot`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import multiprocessing as mp
+import threading
+from multiprocessing import shared_memory
+from typing import Any, Final
+
+import numpy as np
+
+from robotd.config import Config
+from robotd.daemon.simrobot import CameraUnplugged
+from robotd.errors import HardwareError
+from robotd.sensors.camera.base import DeviceGoneError
+
+log = logging.getLogger(__name__)
+
+START_TIMEOUT_S: Final = 60.0  # the child imports numpy, OpenCV and builds the renderer
+RENDER_TIMEOUT_S: Final = 2.0
+STATE_FLOATS: Final = 5  # x, y, theta, omega, t_s of the world
+
+
+def _child_main(cfg: Config, seed: int, shm_name: str, render_conn: Any, ctl_conn: Any) -> None:
+    """The child process: world, physics, MCU on a pty, renderer (see the module docstring)."""
+    from robotd.daemon.simrobot import SimRobot
+
+    shm = shared_memory.SharedMemory(name=shm_name)
+    try:
+        h, w = cfg.camera.height, cfg.camera.width
+        state = np.ndarray((STATE_FLOATS,), dtype=np.float64, buffer=shm.buf, offset=0)
+        image = np.ndarray((h, w, 3), dtype=np.uint8, buffer=shm.buf, offset=8 * STATE_FLOATS)
+        robot = SimRobot(cfg, seed=seed, state_out=state)
+        asyncio.run(robot.start())
+        ctl_conn.send(("ready", robot.mcu_port))
+        stop = threading.Event()
+
+        def control() -> None:
+            while not stop.is_set():
+                try:
+                    what, *args = ctl_conn.recv()
+                except (EOFError, OSError):
+                    break
+                if what == "stop":
+                    break
+                if what == "unplug":
+                    robot.unplug_camera()
+                elif what == "replug":
+                    robot.replug_camera()
+                elif what == "mcu":  # a SimulatedMcu fault hook by name: reset, silence, ...
+                    getattr(robot.mcu, args[0])(*args[1:])
+            stop.set()
+            render_conn.close()
+
+        thread = threading.Thread(target=control, name="sim-control", daemon=True)
+        thread.start()
+        while not stop.is_set():
+            try:
+                if not render_conn.poll(0.1):
+                    continue
+                t_ns = render_conn.recv()
+            except (EOFError, OSError):
+                break
+            try:
+                image[...] = robot.render(t_ns)
+                render_conn.send(("ok", None))
+            except Exception as err:
+                render_conn.send(("error", f"{type(err).__name__}: {err}"))
+        stop.set()
+        asyncio.run(robot.close())
+    finally:
+        shm.close()
+
+
+class SimRobotProcess:
+    """The simulated robot in a child process; the same interface as SimRobot."""
+
+    def __init__(self, cfg: Config, *, seed: int | None = None) -> None:
+        from robotd.sim.fake_mpu6050 import FakeMPU6050
+
+        self.cfg = cfg
+        self.seed = cfg.sim.seed if seed is None else seed
+        h, w = cfg.camera.height, cfg.camera.width
+        self._shm = shared_memory.SharedMemory(create=True, size=8 * STATE_FLOATS + h * w * 3)
+        self._state = np.ndarray((STATE_FLOATS,), dtype=np.float64, buffer=self._shm.buf)
+        self._state[:] = 0.0
+        self._image = np.ndarray(
+            (h, w, 3), dtype=np.uint8, buffer=self._shm.buf, offset=8 * STATE_FLOATS
+        )
+        self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
+        z_chip = -cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
+        state = self._state
+        self.imu_bus.set_motion_fn(
+            lambda _t_ns: ((0.0, 0.0, z_chip * float(state[3])), (0.0, 0.0, 9.80665))
+        )
+        ctx = mp.get_context("spawn")
+        self._render_conn, child_render = ctx.Pipe()
+        self._ctl_conn, child_ctl = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_child_main,
+            args=(cfg, self.seed, self._shm.name, child_render, child_ctl),
+            name="robotd-sim-robot",
+            daemon=True,
+        )
+        self._child_ends = (child_render, child_ctl)
+        self._render_lock = threading.Lock()
+        self.mcu_port = ""
+        self.frames_rendered = 0
+        self._closed = False
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Ground truth (x m, y m, θ rad) from the child's shared memory."""
+        x, y, th = self._state[:3]
+        return float(x), float(y), float(th)
+
+    async def start(self) -> None:
+        """Start the child and wait until its MCU pty exists."""
+        self._proc.start()
+        for end in self._child_ends:
+            end.close()
+        ready = await asyncio.to_thread(self._ctl_conn.poll, START_TIMEOUT_S)
+        if not ready:
+            raise HardwareError(f"simulated robot did not start within {START_TIMEOUT_S:.0f} s")
+        what, port = self._ctl_conn.recv()
+        if what != "ready":
+            raise HardwareError(f"simulated robot failed to start: {what}")
+        self.mcu_port = port
+
+    async def close(self) -> None:
+        """Stop the child and free the shared memory (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._proc.is_alive():
+            with contextlib.suppress(OSError):
+                self._ctl_conn.send(("stop",))
+            await asyncio.to_thread(self._proc.join, 5.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                await asyncio.to_thread(self._proc.join, 2.0)
+        self._render_conn.close()
+        self._ctl_conn.close()
+        self._shm.close()
+        self._shm.unlink()
+
+    def render(self, t_ns: int) -> np.ndarray:
+        """The frame at capture time ``t_ns`` (called by the camera's grab thread)."""
+        with self._render_lock:
+            try:
+                self._render_conn.send(t_ns)
+                if not self._render_conn.poll(RENDER_TIMEOUT_S):
+                    raise DeviceGoneError("simulated camera: no frame from the simulator")
+                status, detail = self._render_conn.recv()
+            except (EOFError, OSError) as err:
+                raise DeviceGoneError(f"simulated camera: simulator gone ({err})") from err
+            if status != "ok":
+                raise CameraUnplugged(f"simulated camera: {detail}")
+            self.frames_rendered += 1
+            return self._image.copy()
+
+    def make_camera(self) -> Any:
+        """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""
+        from robotd.sensors import open_camera
+
+        cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
+        return open_camera(cam_cfg, render=self.render, realtime=True)
+
+    def _ctl(self, *msg: Any) -> None:
+        self._ctl_conn.send(msg)
+
+    def unplug_camera(self) -> None:
+        """Make the camera stop delivering."""
+        self._ctl("unplug")
+
+    def replug_camera(self) -> None:
+        """Bring the camera back."""
+        self._ctl("replug")
+
+    def mcu_fault(self, name: str, *args: Any) -> None:
+        """Call a SimulatedMcu fault hook in the child (``reset``, ``silence``, ...)."""
+        self._ctl("mcu", name, *args)
