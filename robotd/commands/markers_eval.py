@@ -108,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
                 rep["yaw_rmse_deg"],
                 r["yaw_max_deg"],
                 r["solutions_per_s"],
+                r["solutions_per_cpu_s"],
                 r["cold_solutions_per_s"],
             ]
         )
@@ -128,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
             "report_yaw",
             "yaw_max",
             "sol/s",
+            "sol/cpu_s",
             "cold/s",
         ],
         rows,

@@ -32,11 +32,8 @@ import numpy as np
 from robotd.markers.geometry import (
     FloatArray,
     angle_between,
-    bearing_to_equirect,
     look_at_rotation,
     pinhole_pixel_to_ray,
-    pinhole_rays,
-    vector_to_bearing,
 )
 from robotd.markers.map import Marker, MarkerMap
 from robotd.markers.refine import diagonal_centre, refine_corners
@@ -46,7 +43,7 @@ DUPLICATE_SEPARATION = 2.0  # same id this many marker sizes apart = two physica
 MAX_PATCH_PX = 360  # tracking patches larger than this are sampled coarser (near markers)
 MIN_PATCH_PX = 48
 PATCH_SIZE_STEP_PX = 16
-PATCH_ELEVATION_STEP_RAD = math.radians(0.5)
+PATCH_ELEVATION_STEP_RAD = math.radians(1.0)
 PATCH_CACHE_SIZE = 256  # canonical patch maps kept (a few MB at most)
 
 
@@ -79,10 +76,23 @@ class Observation:
 
 
 def equirect_maps(view: View, eq_width: int, eq_height: int) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps (float32) sampling a view from an equirectangular image."""
-    rays = pinhole_rays(view.width, view.height, view.focal_px, view.r_cv)
-    az, el = vector_to_bearing(rays)
-    u, v = bearing_to_equirect(az, el, eq_width, eq_height)
+    """``cv2.remap`` maps (float32) sampling a view from an equirectangular image.
+
+    Columns may fall off either end of the image: remap with ``BORDER_WRAP``.
+    """
+    cx, cy = (view.width - 1) / 2.0, (view.height - 1) / 2.0
+    xs = (cx - np.arange(view.width, dtype=np.float32))[None, :]
+    ys = (cy - np.arange(view.height, dtype=np.float32))[:, None]
+    r = view.r_cv.astype(np.float32)
+    f = np.float32(view.focal_px)
+    # camera-frame ray (unnormalised) = R_cv @ (f, x, y)
+    rx = r[0, 0] * f + r[0, 1] * xs + r[0, 2] * ys
+    ry = r[1, 0] * f + r[1, 1] * xs + r[1, 2] * ys
+    rz = r[2, 0] * f + r[2, 1] * xs + r[2, 2] * ys
+    az = np.arctan2(ry, rx)
+    el = np.arctan2(rz, np.hypot(rx, ry))
+    u = (np.float32(math.pi) - az) * np.float32(eq_width / (2 * math.pi)) - np.float32(0.5)
+    v = (np.float32(math.pi / 2) - el) * np.float32(eq_height / math.pi) - np.float32(0.5)
     return u.astype(np.float32), v.astype(np.float32)
 
 
@@ -98,8 +108,15 @@ def ring_views(
     return [View(f"ring{k}", w, h, f, look_at_rotation(2 * math.pi * k / n, 0.0)) for k in range(n)]
 
 
-def make_detector(dictionary: str, *, refine: str = "subpix") -> cv2.aruco.ArucoDetector:
-    """An ArucoDetector for a predefined dictionary, tuned for small, distant markers."""
+def make_detector(
+    dictionary: str, *, refine: str = "subpix", patch: bool = False
+) -> cv2.aruco.ArucoDetector:
+    """An ArucoDetector for a predefined dictionary, tuned for small, distant markers.
+
+    ``patch``: for tracking patches, where the marker fills a known part of the view:
+    skip small candidates and use two adaptive-threshold windows instead of three (half
+    the time; on 288 patches of the report's routes it found the same markers).
+    """
     params = cv2.aruco.DetectorParameters()
     methods = {
         "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -114,6 +131,9 @@ def make_detector(dictionary: str, *, refine: str = "subpix") -> cv2.aruco.Aruco
     params.relativeCornerRefinmentWinSize = 0.3
     params.minMarkerPerimeterRate = 0.02
     params.minDistanceToBorder = 1
+    if patch:
+        params.minMarkerPerimeterRate = 0.3  # the marker spans a third or more of the patch
+        params.adaptiveThreshWinSizeMax = 13
     return cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params
     )
@@ -139,11 +159,14 @@ class MarkerDetector:
         self.map = marker_map
         self.eq_width, self.eq_height = eq_width, eq_height
         self._detector = make_detector(marker_map.dictionary, refine=refine)
+        self._patch_detector = make_detector(marker_map.dictionary, refine=refine, patch=True)
         self._cells = self._detector.getDictionary().markerSize + 2
         self.edge_refine = edge_refine
         self.refine_failures = 0  # markers whose edges could not be fitted (kept ArUco's)
         self.ring = list(ring) if ring is not None else ring_views(eq_width)
-        self._ring_maps = [equirect_maps(v, eq_width, eq_height) for v in self.ring]
+        self._ring_maps = [
+            cv2.convertMaps(*equirect_maps(v, eq_width, eq_height), cv2.CV_16SC2) for v in self.ring
+        ]
         self.native_f = eq_width / (2 * math.pi)
         self._patch_maps: dict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = {}
 
@@ -160,12 +183,16 @@ class MarkerDetector:
             )
 
     def _detect_view(
-        self, src: np.ndarray, view: View, maps: tuple[np.ndarray, np.ndarray]
+        self,
+        src: np.ndarray,
+        view: View,
+        maps: tuple[np.ndarray, np.ndarray],
+        detector: cv2.aruco.ArucoDetector | None = None,
     ) -> list[Observation]:
         img = cv2.remap(src, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        corners, ids, _ = self._detector.detectMarkers(img)
+        corners, ids, _ = (detector or self._detector).detectMarkers(img)
         out: list[Observation] = []
         if ids is None:
             return out
@@ -210,9 +237,10 @@ class MarkerDetector:
         self.check_size(frame)
         found: list[tuple[float, Observation]] = []
         for marker, direction, half_rad in predictions:
-            az, el = vector_to_bearing(direction)
-            view, maps = self._patch(float(az), float(el), half_rad, marker.id)
-            for ob in self._detect_view(frame, view, maps):
+            x, y, z = (float(c) for c in direction)
+            az, el = math.atan2(y, x), math.atan2(z, math.hypot(x, y))
+            view, maps = self._patch(az, el, half_rad, marker.id)
+            for ob in self._detect_view(frame, view, maps, self._patch_detector):
                 if ob.id == marker.id:
                     found.append((float(angle_between(ob.center, view.axis)), ob))
         return self._refined(frame, _dedupe(found))
@@ -235,9 +263,11 @@ class MarkerDetector:
         """A square view centred near (az, el) and its remap maps.
 
         Turning a view about the camera's up axis only shifts its equirectangular map
-        sideways, so maps are computed once per (elevation step, size) at azimuth 0 and
-        shifted. The view's elevation is rounded to that step and its size to
-        ``PATCH_SIZE_STEP_PX``; the view says exactly where it looks, so nothing is lost.
+        sideways, so maps are computed once per (elevation step, size) at azimuth 0, kept
+        in OpenCV's fixed-point form, and shifted by whole pixels: the view's azimuth is
+        rounded to one equirectangular pixel, its elevation to ``PATCH_ELEVATION_STEP_RAD``
+        and its size to ``PATCH_SIZE_STEP_PX``. The view says exactly where it looks, so
+        the bearings lose nothing; the marker is just a hair off the patch centre.
         """
         half_rad = min(half_rad, math.radians(60))
         f = self.native_f
@@ -253,16 +283,19 @@ class MarkerDetector:
         if canon is None:
             if len(self._patch_maps) >= PATCH_CACHE_SIZE:
                 self._patch_maps.pop(next(iter(self._patch_maps)))
-            canon = equirect_maps(
+            mx, my = equirect_maps(
                 View("canon", size_px, size_px, f, look_at_rotation(0.0, el_q)),
                 self.eq_width,
                 self.eq_height,
             )
+            canon = cv2.convertMaps(mx, my, cv2.CV_16SC2)
             self._patch_maps[key] = canon
-        shift = np.float32(-az * self.eq_width / (2 * math.pi))
-        u = canon[0] + shift  # off the image's ends is fine: BORDER_WRAP wraps any offset
-        view = View(f"track{marker_id}", size_px, size_px, f, look_at_rotation(az, el_q))
-        return view, (u, canon[1])
+        k = round(az * self.eq_width / (2 * math.pi))  # whole equirectangular pixels
+        az_q = k * 2 * math.pi / self.eq_width
+        xy = canon[0].copy()
+        xy[..., 0] -= k  # off the image's ends is fine: BORDER_WRAP wraps any offset
+        view = View(f"track{marker_id}", size_px, size_px, f, look_at_rotation(az_q, el_q))
+        return view, (xy, canon[1])
 
 
 def _diagonal_intersection(q: FloatArray) -> FloatArray:

@@ -5,7 +5,9 @@ Each route is rendered frame by frame with :class:`robotd.sim.equirect.EquirectR
 run: BGR equirectangular image -> gray -> views -> ArUco -> bearings -> resection. The
 localizer starts each route with no prior. ``solutions_per_s`` is frames divided by the
 pipeline's wall time over the route (tracking where it can, searching where it must);
-``cold_solutions_per_s`` times a ring search on a handful of the same frames.
+``cold_solutions_per_s`` times a ring search on a handful of the same frames;
+``solutions_per_cpu_s`` divides by the process's CPU time instead of wall time, which a
+machine shared with other work inflates.
 
 Position errors: ``pos_rmse_cm`` is the RMS of the 3D (x, y, z) error vector's length, the
 strict measure; ``report_rmse_cm`` is the report's "Total Root Mean Square Error", the mean
@@ -99,7 +101,7 @@ def evaluate_route(
     loc = make_localizer()
     errs, yaw_errs, roll_errs, pitch_errs, modes = [], [], [], [], []
     failures: list[str] = []
-    pipeline_s = 0.0
+    pipeline_s = cpu_s = 0.0
     cold_s: list[float] = []
     cold_at = set(np.linspace(0, len(times) - 1, COLD_SAMPLES).round().astype(int).tolist())
     for i, t in enumerate(times):
@@ -107,9 +109,10 @@ def evaluate_route(
         img = renderer.render(
             truth.x, truth.y, truth.z, truth.roll, truth.pitch, truth.yaw, clutter=clutter, rng=rng
         )
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fix: MarkerFix = loc.locate(img)
         pipeline_s += time.perf_counter() - t0
+        cpu_s += time.process_time() - c0
         if i in cold_at:
             cold = make_localizer()
             t1 = time.perf_counter()
@@ -131,7 +134,7 @@ def evaluate_route(
         np.array(roll_errs),
         np.array(pitch_errs),
         failures,
-        pipeline_s,
+        {"wall_s": pipeline_s, "cpu_s": cpu_s},
         cold_s,
         modes,
         loc,
@@ -150,7 +153,7 @@ def _summary(
     roll: np.ndarray,
     pitch: np.ndarray,
     failures: list[str],
-    pipeline_s: float,
+    timing: dict[str, float],
     cold_s: list[float],
     modes: list[str],
     loc: MarkerLocalizer,
@@ -177,8 +180,12 @@ def _summary(
         "yaw_failures": int(np.sum(yaw_abs > YAW_FAILURE_DEG)),
         "roll_rmse_deg": _rms(roll) * deg,
         "pitch_rmse_deg": _rms(pitch) * deg,
-        "solutions_per_s": frames / pipeline_s if pipeline_s > 0 else math.nan,
-        "ms_per_frame": 1000.0 * pipeline_s / max(1, frames),
+        "solutions_per_s": frames / timing["wall_s"] if timing["wall_s"] > 0 else math.nan,
+        "ms_per_frame": 1000.0 * timing["wall_s"] / max(1, frames),
+        # CPU seconds of this process (all its threads) per frame: what the pipeline costs
+        # whatever else the machine is doing; wall time on a busy machine is longer.
+        "cpu_ms_per_frame": 1000.0 * timing["cpu_s"] / max(1, frames),
+        "solutions_per_cpu_s": frames / timing["cpu_s"] if timing["cpu_s"] > 0 else math.nan,
         "cold_solutions_per_s": len(cold_s) / sum(cold_s) if cold_s else math.nan,
         "tracked_frames": modes.count("track"),
         "searches": loc.counts["searches"],

@@ -33,9 +33,11 @@ from robotd.markers.geometry import (
 from robotd.markers.map import Marker, MarkerMap, Room
 
 TEXTURE_PX_PER_M = 40.0  # wall atlas resolution: walls carry only low-frequency detail
-MASTER_MARKER_PX = 1024  # marker codes are drawn once at this size, then pre-filtered
+MASTER_PX_PER_CELL = 128  # codes drawn once at 128 px per cell: halves exactly 7 times
 MARKER_EDGE_SAMPLES = 9  # points per quad edge for the bounding box (edges curve in equirect)
 BBOX_MARGIN_PX = 3
+NOISE_SIGMA_GRAY = 2.0  # per channel, grey levels
+NOISE_PAD_PX = 64
 LIGHT_DIR = np.array([0.35, 0.25, 0.9]) / np.linalg.norm([0.35, 0.25, 0.9])
 
 
@@ -106,18 +108,34 @@ class EquirectRenderer:
         vv, uu = np.mgrid[0:height, 0:width]
         az, el = equirect_to_bearing(uu.ravel(), vv.ravel(), width, height)
         self._rays_c = bearing_to_vector(az, el).astype(np.float32)  # (N, 3) camera frame
+        vv, uu = np.mgrid[0 : height // 2, 0 : width // 2]
+        az, el = equirect_to_bearing(uu.ravel(), vv.ravel(), width // 2, height // 2)
+        self._rays_bg = bearing_to_vector(az, el).astype(np.float32)
+        # Sensor noise: one bank drawn once, read at a random offset per frame (a fresh
+        # Gaussian field per frame costs more than the rest of the frame).
+        self._noise = np.empty((height + NOISE_PAD_PX, width + NOISE_PAD_PX, 3), np.int16)
+        cv2.setRNGSeed(seed)
+        cv2.randn(self._noise, 0.0, NOISE_SIGMA_GRAY)  # type: ignore[call-overload]
         self._build_atlas(np.random.default_rng(seed + 7_919))
         code = getattr(cv2.aruco, dictionary)
         aruco_dict = cv2.aruco.getPredefinedDictionary(code)
         self._cells = aruco_dict.markerSize + 2  # bits + the black border
-        self._master: dict[int, np.ndarray] = {}
+        self._master: dict[int, list[np.ndarray]] = {}
         for m in self.markers:
             if m.id not in self._master:
-                inner = cv2.aruco.generateImageMarker(aruco_dict, m.id, MASTER_MARKER_PX)
-                quiet = MASTER_MARKER_PX // self._cells  # one white cell all round
-                self._master[m.id] = cv2.copyMakeBorder(
+                inner = cv2.aruco.generateImageMarker(
+                    aruco_dict, m.id, self._cells * MASTER_PX_PER_CELL
+                )
+                quiet = MASTER_PX_PER_CELL  # one white cell all round
+                full = cv2.copyMakeBorder(
                     inner, quiet, quiet, quiet, quiet, cv2.BORDER_CONSTANT, value=255
                 )
+                mips = [full]
+                # exact halvings (even sizes): a level's edges stay where the code's are
+                while mips[-1].shape[0] % 2 == 0 and mips[-1].shape[0] >= 16:
+                    half = mips[-1].shape[0] // 2
+                    mips.append(cv2.resize(mips[-1], (half, half), interpolation=cv2.INTER_AREA))
+                self._master[m.id] = mips
 
     @classmethod
     def from_map(cls, marker_map: MarkerMap, **kwargs: int) -> EquirectRenderer:
@@ -205,48 +223,72 @@ class EquirectRenderer:
         rng = self._rng if rng is None else rng
         pos = np.array([x, y, z], float)
         r_wc = rpy_to_matrix(roll, pitch, yaw)
-        d = self._rays_c @ r_wc.T.astype(np.float32)  # world directions, (N, 3) float32
+        img = self._background(pos, r_wc)
+        # The room is a convex box: only clutter can hide a wall marker or another pillar.
+        clutter = list(clutter)
+        depth = np.full((self.height, self.width), np.inf, np.float32) if clutter else None
+        for pillar in clutter:
+            assert depth is not None
+            self._draw_pillar(img, depth, pillar, pos, r_wc)
+        for m in self.markers:
+            self._draw_marker(img, depth, m, pos, r_wc)
+        if not randomize:
+            return img
+        gains = float(rng.uniform(0.85, 1.1)) * rng.uniform(0.96, 1.04, size=3)  # white balance
+        lut = np.clip(np.arange(256.0)[:, None] * gains[None, :], 0, 255).astype(np.uint8)
+        img = cv2.LUT(img, lut[None])
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.4, 0.8))))
+        dy, dx = rng.integers(0, NOISE_PAD_PX, size=2)
+        noise = self._noise[dy : dy + self.height, dx : dx + self.width]
+        return np.asarray(cv2.add(img, noise, dtype=cv2.CV_8U))
+
+    def _background(self, pos: FloatArray, r_wc: FloatArray) -> np.ndarray:
+        """Walls, floor and ceiling (uint8 BGR, full size), ray-cast at half resolution.
+
+        The room's surfaces carry only smooth texture, so half the samples and a bilinear
+        upscale cost a quarter of the time and lose nothing a detector looks at; markers
+        and clutter are drawn afterwards at full resolution.
+        """
+        r = self.room
+        d = self._rays_bg @ r_wc.T.astype(np.float32)  # world directions, (N, 3) float32
+        p32 = pos.astype(np.float32)
+        hi = np.array([r.size_x_m, r.size_y_m, r.height_m], np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / d
-            hi = np.array([r.size_x_m, r.size_y_m, r.height_m], np.float32)
-            t_axis = np.maximum(-pos.astype(np.float32) * inv, (hi - pos.astype(np.float32)) * inv)
+            t_axis = np.where(d > 0, hi - p32, -p32) / d  # distance to the wall ahead, per axis
+        t_axis[~np.isfinite(t_axis)] = np.inf
         axis = np.argmin(t_axis, axis=1)
-        t = np.take_along_axis(t_axis, axis[:, None], axis=1)[:, 0]
-        hit = pos.astype(np.float32) + d * t[:, None]
-        positive = np.take_along_axis(d, axis[:, None], axis=1)[:, 0] > 0
-        face = (2 * axis + positive).astype(np.intp)  # 0/1 x walls, 2/3 y walls, 4/5 floor/ceil
-        s = np.where(axis == 0, hit[:, 1], hit[:, 0])
-        tt = np.where(axis == 2, hit[:, 1], hit[:, 2])
+        rows = np.arange(len(d))
+        t = t_axis[rows, axis]
+        positive = d[rows, axis] > 0
+        face = 2 * axis + positive  # 0/1 x walls, 2/3 y walls, 4/5 floor/ceiling
+        hx, hy, hz = (p32[i] + d[:, i] * t for i in range(3))
+        s = np.where(axis == 0, hy, hx)
+        tt = np.where(axis == 2, hy, hz)
         k = np.float32(TEXTURE_PX_PER_M)
         map_x = self._atlas_ox[face] + s * k - 0.5
         map_y = self._atlas_oy[face] + np.clip(
             (self._face_top[face] - tt) * k - 0.5, 0.0, self._atlas_h[face] - 1.0
         )
-        img = cv2.remap(
+        h2, w2 = self.height // 2, self.width // 2
+        small = cv2.remap(
             self._atlas,
-            map_x.reshape(self.height, self.width),
-            map_y.reshape(self.height, self.width),
+            map_x.reshape(h2, w2),
+            map_y.reshape(h2, w2),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
-        ).astype(np.float32)
-        depth = t.reshape(self.height, self.width).astype(np.float64)
-        for pillar in clutter:
-            self._draw_pillar(img, depth, pillar, pos, r_wc)
-        gain = float(rng.uniform(0.85, 1.1)) if randomize else 1.0
-        for m in self.markers:
-            self._draw_marker(img, depth, m, pos, r_wc)
-        img *= gain
-        if randomize:
-            img *= rng.uniform(0.96, 1.04, size=3).astype(np.float32)  # white balance
-            sigma = float(rng.uniform(0.4, 0.8))
-            img = np.asarray(cv2.GaussianBlur(img, (0, 0), sigma))
-            noise = np.empty(img.shape, np.float32)
-            cv2.randn(noise, 0.0, float(rng.uniform(1.0, 3.0)))  # type: ignore[call-overload]
-            img += noise
-        return np.clip(img, 0, 255).astype(np.uint8)
+        )
+        # resize's half-pixel alignment matches the half-resolution ray grid exactly
+        return np.asarray(
+            cv2.resize(small, (self.width, self.height), interpolation=cv2.INTER_LINEAR)
+        )
 
     def _draw_marker(
-        self, img: np.ndarray, depth: np.ndarray, m: Marker, pos: FloatArray, r_wc: FloatArray
+        self,
+        img: np.ndarray,
+        depth: np.ndarray | None,
+        m: Marker,
+        pos: FloatArray,
+        r_wc: FloatArray,
     ) -> None:
         to_cam = pos - m.center
         if float(to_cam @ m.normal) <= 1e-6:
@@ -275,9 +317,9 @@ class EquirectRenderer:
         q = pos + d * t[..., None] - m.center
         a = (q @ right) / total + 0.5
         b = 0.5 - (q @ up) / total
-        region_depth = depth[r0:r1][:, cols]
         mask = (denom < 0) & (t > 0) & (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
-        mask &= t <= region_depth + 0.01  # flush on its wall; clutter in front still hides it
+        if depth is not None:
+            mask &= t <= depth[r0:r1][:, cols]  # clutter in front hides it
         if not mask.any():
             return
         # Pre-filter the code to its projected size (anisotropic: width and height apart).
@@ -289,18 +331,23 @@ class EquirectRenderer:
         du[:, 0] = (du[:, 0] + self.width / 2) % self.width - self.width / 2
         dv = uq[[3, 2]] - uq[[0, 1]]
         dv[:, 0] = (dv[:, 0] + self.width / 2) % self.width - self.width / 2
-        nx = int(np.clip(np.ceil(np.linalg.norm(du, axis=1).max()), 4, MASTER_MARKER_PX))
-        ny = int(np.clip(np.ceil(np.linalg.norm(dv, axis=1).max()), 4, MASTER_MARKER_PX))
-        tex = cv2.resize(self._master[m.id], (nx, ny), interpolation=cv2.INTER_AREA)
+        top = self._master[m.id][0].shape[0]
+        nx = int(np.clip(np.ceil(np.linalg.norm(du, axis=1).max()), 4, top))
+        ny = int(np.clip(np.ceil(np.linalg.norm(dv, axis=1).max()), 4, top))
+        mips = self._master[m.id]
+        level = mips[0]
+        for smaller in mips[1:]:  # the smallest pre-filtered level still twice the target
+            if smaller.shape[0] < 2 * max(nx, ny):
+                break
+            level = smaller
+        tex = cv2.resize(level, (nx, ny), interpolation=cv2.INTER_AREA)
         mx = (a * nx - 0.5).astype(np.float32)
         my = (b * ny - 0.5).astype(np.float32)
         sample = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         light = _shade(m.normal) * 0.97  # matte paper, a touch darker than white paint
         region = img[r0:r1][:, cols]
-        region[mask] = (sample[mask].astype(np.float32) * light)[:, None]
+        region[mask] = np.clip(sample[mask] * light + 0.5, 0, 255).astype(np.uint8)[:, None]
         img[r0:r1, cols] = region
-        region_depth[mask] = t[mask]
-        depth[r0:r1, cols] = region_depth
 
     def _draw_pillar(
         self, img: np.ndarray, depth: np.ndarray, p: Pillar, pos: FloatArray, r_wc: FloatArray
@@ -340,7 +387,7 @@ class EquirectRenderer:
         if not mask.any():
             return
         region = img[r0:r1][:, cols]
-        region[mask] = (p.gray * shade[mask])[:, None].astype(np.float32)
+        region[mask] = np.clip(p.gray * shade[mask] + 0.5, 0, 255).astype(np.uint8)[:, None]
         img[r0:r1, cols] = region
         region_depth[mask] = t[mask]
         depth[r0:r1, cols] = region_depth
