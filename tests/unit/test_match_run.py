@@ -1,0 +1,53 @@
+"""run_match end to end on the real pipeline (renderer, shipped ONNX model, fake gyro, MCU model)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from robotd.config import Config
+from robotd.errors import ModelError
+from robotd.vision.cnn import resolve_model_path
+
+CFG = Config()
+pytestmark = pytest.mark.skipif(
+    not resolve_model_path(CFG.vision.model).is_file(),
+    reason=f"needs the shipped CNN model {CFG.vision.model} (robotd train makes one)",
+)
+
+
+def test_short_match_tracks_finds_the_kidnapped_robot_and_plots(tmp_path) -> None:
+    from robotd.sim.match import run_match
+
+    out = tmp_path / "m.png"
+    res = run_match(CFG, 6.0, seed=3, plot=str(out))
+    for key in ("rmse_m", "max_err_m", "heading_rmse_deg", "recover_s", "vision_reject_frac"):
+        assert key in res
+    assert res["vision_fixes"] >= 60  # one inference at a time, ~12 per second
+    assert res["kidnap_detections"] >= 1
+    assert res["recover_s"] is not None and res["recover_s"] < 3.0
+    assert math.isfinite(res["rmse_m"]) and res["rmse_m"] < 0.3
+    assert res["heading_rmse_deg"] < 2.0
+    assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_match_is_deterministic_for_a_seed() -> None:
+    from robotd.sim.match import run_match
+
+    a = run_match(CFG, 1.5, seed=5)
+    b = run_match(CFG, 1.5, seed=5)
+    keys = ("rmse_m", "max_err_m", "heading_rmse_deg", "vision_fixes", "vision_reject_frac")
+    assert [a[k] for k in keys] == [b[k] for k in keys]
+
+
+def test_bad_duration_and_missing_model_raise() -> None:
+    import dataclasses
+
+    from robotd.sim.match import run_match
+
+    with pytest.raises(ValueError, match="duration"):
+        run_match(CFG, 0.0, seed=1)
+    cfg = dataclasses.replace(CFG, vision=dataclasses.replace(CFG.vision, model="models/none.onnx"))
+    with pytest.raises(ModelError, match="not found"):
+        run_match(cfg, 1.0, seed=1)
