@@ -1,0 +1,162 @@
+"""ZeroMQ and clock faults: a subscriber that never reads, subscribers that vanish, a
+peer speaking garbage to the PUB port, and the wall clock stepping under the daemon."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import random
+import time
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+import pytest
+import zmq
+
+from tests.reliability.inject import Observed, measure_fault
+from tests.reliability.observe import observed
+from tests.reliability.rig import DaemonRig, running_daemon
+from tests.reliability.rows import NA, RUNS, record
+
+SLOW_S = 3.0
+VANISHING_SUBS = 50
+JUMP_S = 3600.0
+
+
+def _tcp_addr(endpoint: str) -> tuple[str, int]:
+    parts = urlsplit(endpoint.replace("tcp://", "http://"))
+    assert parts.hostname and parts.port
+    return parts.hostname, parts.port
+
+
+async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    async def measure() -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        async with running_daemon(tmp_path, model) as rig:
+            assert rig.daemon.pub is not None
+            pub = rig.daemon.pub.endpoint
+            out.update(await _slow(rig, pub))
+            out.update(await _vanishing(rig, pub))
+            out.update(await _clock(rig, monkeypatch))
+        return out
+
+    return await observed("net", measure)
+
+
+async def _slow(rig: DaemonRig, pub: str) -> dict[str, Any]:
+    slow = rig.ctx.socket(zmq.SUB)
+    slow.setsockopt(zmq.RCVHWM, 1)
+    slow.setsockopt(zmq.RCVBUF, 4096)  # and a tiny kernel buffer: TCP backs up at once
+    slow.setsockopt(zmq.LINGER, 0)
+    poses0, jitter0 = rig.poses, rig.daemon.motion.loop.jitter.summary()
+
+    def connect() -> None:
+        slow.connect(pub)
+        slow.subscribe(b"")
+
+    t0 = time.monotonic()
+    obs = await measure_fault(rig, "publisher", connect, None, hold_s=SLOW_S, resume_wait_s=2)
+    rate = (rig.poses - poses0) / (time.monotonic() - t0)
+    slow.close(linger=0)
+    return {"sub-slow": obs, "healthy_sub_rate_hz": rate, "jitter_before": jitter0,
+            "jitter_after": rig.daemon.motion.loop.jitter.summary()}  # fmt: skip
+
+
+async def _vanishing(rig: DaemonRig, pub: str) -> dict[str, Any]:
+    rng = random.Random(3)
+    host, port = _tcp_addr(pub)
+    sent = {"garbage_bytes": 0, "subs": 0}
+
+    async def churn() -> None:
+        for i in range(VANISHING_SUBS):
+            sub = rig.ctx.socket(zmq.SUB)
+            sub.setsockopt(zmq.LINGER, 0)
+            sub.connect(pub)
+            sub.subscribe(b"pose")
+            await asyncio.sleep(0.02)
+            sub.close(linger=0)  # gone without a goodbye
+            sent["subs"] += 1
+            if i % 10 == 0:  # a peer that is not ZeroMQ at all
+                _reader, writer = await asyncio.open_connection(host, port)
+                data = rng.randbytes(2048)
+                writer.write(data)
+                sent["garbage_bytes"] += len(data)
+                await writer.drain()
+                writer.transport.abort()  # RST, not FIN
+
+    tasks: list[asyncio.Task[None]] = []
+    obs = await measure_fault(
+        rig, "publisher", lambda: tasks.append(asyncio.create_task(churn())),
+        lambda: asyncio.gather(*tasks), hold_s=1.5, resume_wait_s=5,
+    )  # fmt: skip
+    return {"sub-vanished": obs, **sent}
+
+
+async def _clock(rig: DaemonRig, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    real = time.time
+    offset = {"s": 0.0}
+    monkeypatch.setattr(time, "time", lambda: real() + offset["s"])
+    seq0 = rig.daemon.pose_seq
+
+    async def steps() -> None:
+        await asyncio.sleep(0.5)  # a few health messages at the true time first
+        offset["s"] = JUMP_S
+        await asyncio.sleep(1.0)
+        offset["s"] = -JUMP_S  # 2 h back from the first step
+
+    tasks: list[asyncio.Task[None]] = []
+    try:
+        obs = await measure_fault(
+            rig, "publisher", lambda: tasks.append(asyncio.create_task(steps())),
+            lambda: asyncio.gather(*tasks), hold_s=2.5, resume_wait_s=2,
+        )  # fmt: skip
+    finally:
+        monkeypatch.setattr(time, "time", real)
+    return {"wall-clock-jump": obs, "poses_during_jump": rig.daemon.pose_seq - seq0}
+
+
+def _net_row(row_id: str, obs: Observed, test: str, said: str, **extra: Any) -> None:
+    health = "all ok" if obs.overall == {"ok"} else "/".join(sorted(obs.overall))
+    record(
+        row_id, outcome=RUNS, health=health, motors=obs.motors(), resumed=NA,
+        detect_s=obs.detect_s, said=said, test=f"{__name__}::{test}", **extra,
+    )  # fmt: skip
+
+
+async def test_slow_subscriber(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, cnn_model, monkeypatch)
+    rate = got["healthy_sub_rate_hz"]
+    # 100 Hz configured; a healthy subscriber keeps getting poses (generous: shared machine)
+    assert rate > 50, f"a stalled subscriber slowed everyone down: {rate:.0f} Hz"
+    _net_row(
+        "sub-slow", got["sub-slow"], "test_slow_subscriber",
+        f"pose rate to a healthy subscriber meanwhile: {rate:.0f} Hz",
+        healthy_sub_rate_hz=round(rate, 1),
+        control_jitter_p99_ms=got["jitter_after"]["p99"],
+    )  # fmt: skip
+
+
+async def test_vanished_subscribers(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, cnn_model, monkeypatch)
+    assert got["subs"] == VANISHING_SUBS and got["garbage_bytes"] > 0
+    _net_row(
+        "sub-vanished", got["sub-vanished"], "test_vanished_subscribers",
+        f"{got['subs']} subscribers gone, {got['garbage_bytes']} B of garbage; nothing logged above WARNING",
+        garbage_bytes=got["garbage_bytes"],
+    )  # fmt: skip
+
+
+async def test_wall_clock_jump(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, cnn_model, monkeypatch)
+    obs: Observed = got["wall-clock-jump"]
+    steps = [b - a for a, b in itertools.pairwise(obs.wall_t)]
+    # the published wall time did step (the fault was real) ...
+    assert max(steps) > JUMP_S / 2 and min(steps) < -JUMP_S, steps
+    # ... and nothing that runs on monotonic time noticed: poses kept flowing at rate
+    assert got["poses_during_jump"] > 100
+    _net_row(
+        "wall-clock-jump", obs, "test_wall_clock_jump",
+        f"published t stepped {max(steps):+.0f} s and {min(steps):+.0f} s; "
+        f"{got['poses_during_jump']} poses meanwhile",
+    )  # fmt: skip
