@@ -1,23 +1,152 @@
-"""Ratios measured within one run, so that they survive a noisy, shared machine (issue 11)."""
+"""Ratios measured within one run, so that they survive a noisy, shared machine (issue 11).
+
+Each ratio is computed only when the stages it needs were measured in this run. Where a
+ratio compares stages of one interleaved group (robotd.bench.core), both sides saw the
+same load; others compare stages measured a few seconds apart.
+
+Peaks: ``peak_gflops`` is the best float32 GEMM rate of the ``peak.*`` stages with all
+cores (flop / fastest call), ``peak_1core_gflops`` the same on one thread; inference at
+one thread (what the daemon runs) is judged against the one-core figure.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Final
 
 from robotd.bench.core import Timing
 
+REPORT_MARKER_SOLUTIONS_PER_S: Final = 3.0  # seeds/001: "2.1-3 positions per second"
+SHIPPED_T1: Final = "cnn.ort.shipped.all.t1"
+PAPER_T1: Final = "cnn.ort.paper360.all.t1"
+PAPER_T2: Final = "cnn.ort.paper360.all.t2"
+E2E: Final = "daemon.frame_to_pose"
+# Marker stages, best first: whichever the markers area provides.
+MARKER_STAGES: Final = ("markers.locate_tracked", "markers.locate", "markers.locate_search")
 
-def compute_ratios(stages: Mapping[str, Timing]) -> dict[str, dict[str, Any]]:
+
+def gflops(t: Timing, field: str = "p50_ms") -> float | None:
+    """Achieved GFLOP/s of a stage whose extras carry ``flop`` (per call)."""
+    flop = t.extra.get("flop")
+    ms = getattr(t, field)
+    if not flop or not ms or ms != ms:  # missing, zero or NaN
+        return None
+    return float(flop) / (ms * 1e6)
+
+
+def peaks(stages: Mapping[str, Timing]) -> dict[str, float]:
+    """{"peak_gflops", "peak_1core_gflops"} from the ``peak.*`` stages that ran."""
+    rates = {name: gflops(t, "min_ms") for name, t in stages.items() if name.startswith("peak.")}
+    ok = {k: v for k, v in rates.items() if v}
+    out: dict[str, float] = {}
+    if ok:
+        out["peak_gflops"] = max(ok.values())
+    if ok.get("peak.sgemm_ort_t1"):
+        out["peak_1core_gflops"] = float(ok["peak.sgemm_ort_t1"])
+    return out
+
+
+def compute_ratios(
+    stages: Mapping[str, Timing], machine: Mapping[str, Any] | None = None
+) -> dict[str, dict[str, Any]]:
     """Each ratio whose stages were measured in this run: {name: {"value", "meaning"}}."""
     out: dict[str, dict[str, Any]] = {}
+
+    def put(name: str, value: float | None, meaning: str) -> None:
+        if value is not None and value == value:
+            out[name] = {"value": float(value), "meaning": meaning}
 
     def ratio(name: str, num: str, den: str, meaning: str, field: str = "p50_ms") -> None:
         if num in stages and den in stages:
             a, b = getattr(stages[num], field), getattr(stages[den], field)
             if b:
-                out[name] = {"value": a / b, "meaning": meaning}
+                put(name, a / b, meaning)
 
+    # --- the issue's four -------------------------------------------------------------
+    cnn = "vision.cnn.shipped" if "vision.cnn.shipped" in stages else SHIPPED_T1
+    ratio("e2e_over_cnn", E2E, cnn, f"daemon frame->pose p50 / {cnn} p50 (daemon overhead)")
+    ratio("e2e_over_cnn_p99", E2E, cnn, f"daemon frame->pose p99 / {cnn} p99", "p99_ms")
+    rt = stages.get("daemon.realtime")
+    if rt is not None and rt.extra.get("onnx_ms_p50") and E2E in stages:
+        put(
+            "e2e_over_cnn_in_daemon",
+            stages[E2E].p50_ms / float(rt.extra["onnx_ms_p50"]),
+            "frame->pose p50 / onnxruntime p50, both inside the same real-time daemon run",
+        )
+    ratio(
+        "shipped_over_paper360",
+        SHIPPED_T1,
+        PAPER_T1,
+        "shipped model / paper's 360x360 network, one inference, same settings (all, 1 thread)",
+    )
+    if SHIPPED_T1 in stages and PAPER_T1 in stages:
+        fa, fb = stages[SHIPPED_T1].extra.get("flop"), stages[PAPER_T1].extra.get("flop")
+        if fa and fb:
+            put("shipped_over_paper360_flop", fa / fb, "FLOP of the shipped model / paper's")
+    for m in MARKER_STAGES:
+        if m in stages:
+            put(
+                "marker_solutions_per_s_over_report",
+                stages[m].per_s / REPORT_MARKER_SOLUTIONS_PER_S,
+                f"{m} solutions per second / the report's 3 per second",
+            )
+            break
+    pk = peaks(stages)
+    for name, t in (("shipped", SHIPPED_T1), ("paper360", PAPER_T1)):
+        g = gflops(stages[t]) if t in stages else None
+        put(f"cnn_{name}_gflops", g, f"achieved GFLOP/s of {t} (FLOP from the ONNX graph / p50)")
+        if g and pk.get("peak_1core_gflops"):
+            put(
+                f"cnn_{name}_over_peak_1core",
+                g / pk["peak_1core_gflops"],
+                f"{t} GFLOP/s / measured one-core float32 GEMM peak",
+            )
+    g2 = gflops(stages[PAPER_T2]) if PAPER_T2 in stages else None
+    if g2 and pk.get("peak_gflops"):
+        put(
+            "cnn_paper360_t2_over_peak",
+            g2 / pk["peak_gflops"],
+            f"{PAPER_T2} GFLOP/s / measured all-core float32 GEMM peak",
+        )
+    theory = (machine or {}).get("theoretical_peak_gflops")
+    if g2 and theory:
+        put(
+            "cnn_paper360_t2_over_theoretical",
+            g2 / float(theory),
+            f"{PAPER_T2} GFLOP/s / theoretical float32 peak (flags x clock x cores)",
+        )
+    for k, v in pk.items():
+        put(k, v, "measured float32 GEMM peak, GFLOP/s (flop / fastest call)")
+
+    # --- what the settings and variants buy (interleaved groups) -----------------------
+    for setting in ("basic.t1", "off.t1", "all.t2", "all.t2.spin", "all.t1.parallel"):
+        ratio(
+            f"shipped_{setting}_over_all.t1",
+            f"cnn.ort.shipped.{setting}",
+            SHIPPED_T1,
+            f"shipped model, {setting} / all.t1 (p50, interleaved)",
+        )
+    ratio(
+        "shipped_all.t2.spin_cpu_over_all.t2",
+        "cnn.ort.shipped.all.t2.spin",
+        "cnn.ort.shipped.all.t2",
+        "process CPU per inference with thread-pool spinning / without",
+        "cpu_ms",
+    )
+    for setting in ("all.t2", "basic.t1", "off.t1"):
+        ratio(
+            f"paper360_{setting}_over_all.t1",
+            f"cnn.ort.paper360.{setting}",
+            PAPER_T1,
+            f"paper 360 network, {setting} / all.t1 (p50, interleaved)",
+        )
+    for variant in ("int8-static", "int8-qdq", "int8-dynamic", "fp16"):
+        ratio(
+            f"variant_{variant}_over_fp32",
+            f"cnn.variant.{variant}",
+            "cnn.variant.fp32",
+            f"shipped model as {variant} / float32 (p50, interleaved)",
+        )
     ratio(
         "kinematics_inverse_over_forward",
         "kinematics.body_velocity",
