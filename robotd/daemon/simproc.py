@@ -104,17 +104,19 @@ class SimRobotProcess:
         self.seed = cfg.sim.seed if seed is None else seed
         h, w = cfg.camera.height, cfg.camera.width
         self._shm = shared_memory.SharedMemory(create=True, size=8 * STATE_FLOATS + h * w * 3)
-        self._state = np.ndarray((STATE_FLOATS,), dtype=np.float64, buffer=self._shm.buf)
+        self._state: np.ndarray | None = np.ndarray(
+            (STATE_FLOATS,), dtype=np.float64, buffer=self._shm.buf
+        )
         self._state[:] = 0.0
-        self._image = np.ndarray(
+        self._image: np.ndarray | None = np.ndarray(
             (h, w, 3), dtype=np.uint8, buffer=self._shm.buf, offset=8 * STATE_FLOATS
         )
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
         z_chip = -cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
-        state = self._state
         self.imu_bus.set_motion_fn(
-            lambda _t_ns: ((0.0, 0.0, z_chip * float(state[3])), (0.0, 0.0, 9.80665))
+            lambda _t_ns: ((0.0, 0.0, z_chip * self._truth()[3]), (0.0, 0.0, 9.80665))
         )
+        self._last_truth: tuple[float, ...] = (0.0,) * STATE_FLOATS
         ctx = mp.get_context("spawn")
         self._render_conn, child_render = ctx.Pipe()
         self._ctl_conn, child_ctl = ctx.Pipe()
@@ -130,11 +132,18 @@ class SimRobotProcess:
         self.frames_rendered = 0
         self._closed = False
 
+    def _truth(self) -> tuple[float, ...]:
+        # After close() the shared memory is unmapped: a view into it would crash.
+        state = self._state
+        if state is not None:
+            self._last_truth = tuple(float(v) for v in state)
+        return self._last_truth
+
     @property
     def pose(self) -> tuple[float, float, float]:
-        """Ground truth (x m, y m, θ rad) from the child's shared memory."""
-        x, y, th = self._state[:3]
-        return float(x), float(y), float(th)
+        """Ground truth (x m, y m, θ rad) from the child's shared memory (last one once closed)."""
+        x, y, th = self._truth()[:3]
+        return x, y, th
 
     async def start(self) -> None:
         """Start the child and wait until its MCU pty exists."""
@@ -163,6 +172,9 @@ class SimRobotProcess:
                 await asyncio.to_thread(self._proc.join, 2.0)
         self._render_conn.close()
         self._ctl_conn.close()
+        self._truth()
+        self._state = None  # drop the views before unmapping the memory under them
+        self._image = None
         self._shm.close()
         self._shm.unlink()
 
@@ -178,8 +190,11 @@ class SimRobotProcess:
                 raise DeviceGoneError(f"simulated camera: simulator gone ({err})") from err
             if status != "ok":
                 raise CameraUnplugged(f"simulated camera: {detail}")
+            image = self._image
+            if image is None:
+                raise DeviceGoneError("simulated camera: the simulator was closed")
             self.frames_rendered += 1
-            return self._image.copy()
+            return image.copy()
 
     def make_camera(self) -> Any:
         """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""

@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -88,3 +90,32 @@ def test_run_refuses_the_simulated_defaults() -> None:
     proc = _robotd("run")
     assert proc.returncode == 78
     assert "backend = 'sim'" in proc.stderr and "robotd sim" in proc.stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_robotd_sim_streams_to_robotd_echo_and_stops_on_sigterm() -> None:
+    """Two commands, two processes, as a new user runs them; SIGTERM ends the daemon cleanly."""
+    pub, cmd = f"tcp://127.0.0.1:{_free_port()}", f"tcp://127.0.0.1:{_free_port()}"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOTD_")}
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "robotd.cli", "sim", "--set", f"net.pub_endpoint={pub}",
+         "--set", f"net.cmd_endpoint={cmd}", "--set", "camera.fps=10"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO,
+    )  # fmt: skip
+    try:
+        echo = _robotd("echo", "--endpoint", pub, "--topic", "pose", "--topic", "health",
+                       "--duration", "6", "--quiet", "--json", timeout_s=60)  # fmt: skip
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        out, err = sim.communicate(timeout=30)
+    assert echo.returncode == 0, echo.stderr + err
+    summary = json.loads(echo.stdout.strip().splitlines()[-1])
+    assert summary["topics"]["pose"]["messages"] > 100
+    assert summary["topics"]["health"]["messages"] >= 2
+    assert sim.returncode == 0, err
+    assert 'msg="robotd stopped" reason=SIGTERM' in out + err
