@@ -138,3 +138,32 @@ async def test_with_the_shipped_model_cnn_results_are_published() -> None:
         assert len(msg["probs"]) == 108
         vision = d.health.component("vision")
         await until(lambda: "frame_to_pose" in vision.latencies, what="a frame-to-pose latency")
+
+
+async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path) -> None:
+    """`robotd sim`'s arrangement: the world, MCU and renderer in another process."""
+    from robotd.daemon.simproc import SimRobotProcess
+
+    cfg = sim_config(f"vision.model={tmp_path / 'absent.onnx'}")
+    ctx = zmq.asyncio.Context()
+    sim = SimRobotProcess(cfg)
+    daemon = await asyncio.to_thread(Daemon, cfg, sim=sim, context=ctx)
+    task = asyncio.create_task(daemon.run(signals=False))
+    try:
+        await asyncio.wait_for(daemon.ready.wait(), 30.0)
+        cam = daemon.health.component("camera")
+        await until(lambda: cam.state == "ok" and daemon.imu.samples > 20, what="frames, gyro")
+        x, y, th = sim.pose  # the truth, from the child's shared memory
+        assert 0.0 < x < 7.0 and 0.0 < y < 9.0
+        # an MCU reset in the other process reaches the daemon over the pty
+        sim.mcu_fault("reset")
+        await until(lambda: daemon.mcu.resets_seen >= 1, what="MCU reset noticed")
+        sim.unplug_camera()
+        await until(lambda: cam.state == "failed", what="camera failure noticed")
+        sim.replug_camera()
+        await until(lambda: cam.state == "ok", what="camera back")
+    finally:
+        daemon.request_stop("test over")
+        await asyncio.wait_for(task, WAIT_S)
+        ctx.destroy(linger=0)
+    assert sim.pose == (x, y, th) or sim.pose != (0.0, 0.0, 0.0)  # readable after close
