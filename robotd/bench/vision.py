@@ -120,6 +120,13 @@ def _cnn360(which: Callable[[], Path]) -> Callable[[], Callable[[], Any]]:
     return setup
 
 
+def resolve_shipped() -> Path:
+    """Where the configured (shipped) model file is."""
+    from robotd.vision.cnn import resolve_model_path
+
+    return resolve_model_path(Config().vision.model)
+
+
 def _localizer() -> Any:
     from robotd.vision.cnn import CnnLocalizer
 

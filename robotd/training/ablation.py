@@ -107,7 +107,8 @@ def run_ablation(
                 "mean_error_m": held_score["mean_error_m"],
                 "mirror_any": held_score["mirror_confusion"]["any"],
                 "epochs": summary["epochs"],
-                "minutes": round((time.monotonic() - t0) / 60.0, 1),
+                "train_minutes": summary["train_minutes"],
+                "wall_minutes": round((time.monotonic() - t0) / 60.0, 1),
             }
         )
         log(f"{tag}: held-out accuracy {held_score['accuracy']}")
@@ -129,13 +130,13 @@ def markdown_table(rows: list[dict[str, Any]], budget: str) -> str:
     """The model card's ablation table."""
     head = (
         "| variant | paper Table 2 (real images) | val acc | held-out acc | mean error m "
-        "| mirror confusion | epochs | minutes |\n|---|---|---|---|---|---|---|---|"
+        "| mirror confusion | epochs | train min |\n|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
         paper = f"{r['paper']:.4f}" if r["paper"] is not None else "-"
         lines.append(
             f"| {r['variant']} | {paper} | {r['val_acc']} | {r['accuracy']} | "
-            f"{r['mean_error_m']} | {r['mirror_any']} | {r['epochs']} | {r['minutes']} |"
+            f"{r['mean_error_m']} | {r['mirror_any']} | {r['epochs']} | {r['train_minutes']} |"
         )
     return "\n".join(lines) + f"\n\nBudget (identical for every variant): {budget}."
