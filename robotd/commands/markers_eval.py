@@ -57,6 +57,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="hang a copy of one mapped marker's code on another wall",
     )
     parser.add_argument(
+        "--survey-sigma-cm",
+        type=float,
+        default=0.0,
+        metavar="CM",
+        help="give the localizer marker centres off the truth by N(0, CM) per axis",
+    )
+    parser.add_argument(
         "--no-tracking",
         action="store_true",
         help="search the whole ring on every frame (no prior from the last fix)",
@@ -76,7 +83,15 @@ def run(args: argparse.Namespace) -> int:
         )
         cfg = dataclasses.replace(cfg, markers=m)
     marker_map = load_marker_map(resolve_map_path(m.map_file))
-    opts = EvalOptions(dt_s=args.dt, seed=args.seed, clutter=args.clutter, decoy=args.decoy)
+    if args.survey_sigma_cm < 0:
+        raise SystemExit("robotd markers-eval: --survey-sigma-cm must be >= 0")
+    opts = EvalOptions(
+        dt_s=args.dt,
+        seed=args.seed,
+        clutter=args.clutter,
+        decoy=args.decoy,
+        survey_sigma_m=args.survey_sigma_cm / 100.0,
+    )
     names = ROUTE_NAMES if args.scenario == "all" else (args.scenario,)
     results: dict[str, Any] = {}
     t0 = time.perf_counter()
@@ -84,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         results[name] = evaluate_route(
             name,
             marker_map,
-            lambda: MarkerLocalizer.from_config(cfg),
+            lambda mm: MarkerLocalizer.from_config(cfg, mm),
             opts,
             width=m.equirect_width,
             height=m.equirect_height,
@@ -93,6 +108,12 @@ def run(args: argparse.Namespace) -> int:
         results[name]["solver"] = m.solver
         results[name]["tracking"] = m.tracking
         results[name]["size"] = [m.equirect_width, m.equirect_height]
+        results[name]["options"] = {
+            "dt_s": args.dt,
+            "clutter": args.clutter,
+            "decoy": args.decoy,
+            "survey_sigma_cm": args.survey_sigma_cm,
+        }
     rows = []
     for name, r in results.items():
         rep = r["report"]

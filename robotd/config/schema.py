@@ -141,7 +141,7 @@ class MarkersSection:
     equirect_height: int = opt(1024, min=128, max=8192, doc="360 camera frame height")
     min_markers: int = opt(3, min=3, max=100, doc="fewer distinct markers: no fix")
     bearing_sigma_deg: float = opt(0.03, min=0.001, max=5.0, doc="corner bearing noise floor")
-    outlier_gate_deg: float = opt(0.3, min=0.01, max=10.0, doc="marker RMS miss that rejects it")
+    outlier_gate_deg: float = opt(0.5, min=0.01, max=10.0, doc="marker RMS miss that rejects it")
     ring_views: int = opt(8, min=5, max=24, doc="search views around the horizon")
     ring_fov_deg: float = opt(90.0, min=60.0, max=150.0, doc="width of each search view")
     tracking: bool = opt(True, doc="look near the predicted bearings after a fix")

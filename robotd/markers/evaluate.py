@@ -43,6 +43,7 @@ class EvalOptions:
     seed: int = 0
     clutter: int = 0  # random pillars that may hide markers
     decoy: bool = False  # one extra marker on a wall carrying a mapped marker's id
+    survey_sigma_m: float = 0.0  # the localizer's map is off the rendered truth by this
 
 
 def _clutter(rng: np.random.Generator, n: int, route_xy: np.ndarray) -> list[Pillar]:
@@ -71,10 +72,27 @@ def _decoy(marker_map: MarkerMap, rng: np.random.Generator) -> Marker:
     return Marker(src.id, c, -src.normal, src.up, src.size_m)
 
 
+def _surveyed(marker_map: MarkerMap, rng: np.random.Generator, sigma_m: float) -> MarkerMap:
+    """The map as a surveyor would have written it: each centre off by N(0, σ) per axis."""
+    if sigma_m <= 0:
+        return marker_map
+    moved = tuple(
+        Marker(m.id, m.center + rng.normal(0.0, sigma_m, 3), m.normal, m.up, m.size_m)
+        for m in marker_map.markers
+    )
+    return MarkerMap(
+        marker_map.name,
+        marker_map.dictionary,
+        moved,
+        marker_map.room,
+        f"{marker_map.source} (surveyed, sigma {sigma_m * 100:.1f} cm)",
+    )
+
+
 def evaluate_route(
     name: str,
     marker_map: MarkerMap,
-    make_localizer: Callable[[], MarkerLocalizer],
+    make_localizer: Callable[[MarkerMap], MarkerLocalizer],
     opts: EvalOptions,
     *,
     width: int = 2048,
@@ -98,9 +116,12 @@ def evaluate_route(
     times = np.arange(0.0, route.duration_s + 1e-9, opts.dt_s)
     route_xy = np.array([route.xy_heading_at(t)[:2] for t in times])
     clutter = _clutter(rng, opts.clutter, route_xy)
-    loc = make_localizer()
+    believed = _surveyed(marker_map, rng, opts.survey_sigma_m)
+    loc = make_localizer(believed)
     errs, yaw_errs, roll_errs, pitch_errs, modes = [], [], [], [], []
     failures: list[str] = []
+    used: list[int] = []
+    rejected = 0
     pipeline_s = cpu_s = 0.0
     cold_s: list[float] = []
     cold_at = set(np.linspace(0, len(times) - 1, COLD_SAMPLES).round().astype(int).tolist())
@@ -114,7 +135,7 @@ def evaluate_route(
         pipeline_s += time.perf_counter() - t0
         cpu_s += time.process_time() - c0
         if i in cold_at:
-            cold = make_localizer()
+            cold = make_localizer(believed)
             t1 = time.perf_counter()
             cold.locate(img, force_search=True)
             cold_s.append(time.perf_counter() - t1)
@@ -126,6 +147,8 @@ def evaluate_route(
         roll_errs.append(float(wrap_angle(fix.roll - truth.roll)))
         pitch_errs.append(float(wrap_angle(fix.pitch - truth.pitch)))
         modes.append(fix.mode)
+        used.append(fix.n_markers)
+        rejected += len(fix.rejected_ids)
     return _summary(
         name,
         len(times),
@@ -134,7 +157,12 @@ def evaluate_route(
         np.array(roll_errs),
         np.array(pitch_errs),
         failures,
-        {"wall_s": pipeline_s, "cpu_s": cpu_s},
+        {
+            "wall_s": pipeline_s,
+            "cpu_s": cpu_s,
+            "markers_used": float(np.mean(used or [0])),
+            "rejections": float(rejected),
+        },
         cold_s,
         modes,
         loc,
@@ -188,6 +216,8 @@ def _summary(
         "solutions_per_cpu_s": frames / timing["cpu_s"] if timing["cpu_s"] > 0 else math.nan,
         "cold_solutions_per_s": len(cold_s) / sum(cold_s) if cold_s else math.nan,
         "tracked_frames": modes.count("track"),
+        "mean_markers_used": timing["markers_used"],
+        "rejected_markers": int(timing["rejections"]),
         "searches": loc.counts["searches"],
         "report": {
             "rmse_cm": report.rmse_cm,

@@ -84,7 +84,7 @@ class MarkerLocalizer:
         solver: str = "lsq",
         min_markers: int = 3,
         bearing_sigma_deg: float = 0.03,
-        outlier_gate_deg: float = 0.3,
+        outlier_gate_deg: float = 0.5,
         ring_n: int = 8,
         ring_fov_deg: float = 90.0,
         tracking: bool = True,
@@ -106,8 +106,9 @@ class MarkerLocalizer:
         self.counts = {"frames": 0, "fixes": 0, "searches": 0, "tracked": 0, "fallbacks": 0}
 
     @classmethod
-    def from_config(cls, cfg: Config) -> MarkerLocalizer:
-        """Build from ``cfg.markers``; raises ConfigError for a bad or missing map file.
+    def from_config(cls, cfg: Config, marker_map: MarkerMap | None = None) -> MarkerLocalizer:
+        """Build from ``cfg.markers`` (``marker_map`` instead of ``markers.map_file`` if
+        given); raises ConfigError for a bad or missing map file.
 
         ``markers.opencv_threads`` > 0 sets OpenCV's worker threads for the whole process:
         the views are small, and on a loaded 2-core NUC OpenCV's own thread pool makes each
@@ -120,7 +121,7 @@ class MarkerLocalizer:
 
             cv2.setNumThreads(m.opencv_threads)
         return cls(
-            load_marker_map(resolve_map_path(m.map_file)),
+            marker_map or load_marker_map(resolve_map_path(m.map_file)),
             width=m.equirect_width,
             height=m.equirect_height,
             solver=m.solver,

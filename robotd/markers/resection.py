@@ -294,7 +294,7 @@ def solve(
     initial: Pose6 | None = None,
     min_markers: int = 3,
     bearing_sigma_rad: float = math.radians(0.03),
-    outlier_gate_rad: float = math.radians(0.3),
+    outlier_gate_rad: float = math.radians(0.5),
     seed: int = 0,
 ) -> Resection:
     """Pose from observations of map markers (see the module docstring).

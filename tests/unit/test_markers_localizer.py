@@ -11,6 +11,7 @@ import pytest
 from robotd.cli import main
 from robotd.config import load_config
 from robotd.errors import ConfigError
+from robotd.markers.evaluate import _surveyed
 from robotd.markers.geometry import wrap_angle
 from robotd.markers.localizer import MarkerLocalizer
 from robotd.markers.map import Marker, load_marker_map
@@ -117,8 +118,19 @@ def test_routes_start_and_end_where_the_report_says() -> None:
         report_route("zigzag")
 
 
+def test_surveyed_map_moves_only_the_centres() -> None:
+    moved = _surveyed(MAP, np.random.default_rng(0), 0.02)
+    assert moved.ids == MAP.ids and "sigma 2.0 cm" in moved.source
+    shifts = [
+        np.linalg.norm(a.center - b.center) for a, b in zip(moved.markers, MAP.markers, strict=True)
+    ]
+    assert 0.0 < np.mean(shifts) < 0.1
+    assert _surveyed(MAP, np.random.default_rng(0), 0.0) is MAP
+
+
 def test_markers_eval_json_last_line(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["markers-eval", "--scenario", "straight", "--dt", "4", "--json"]) == 0
+    args = ["markers-eval", "--scenario", "straight", "--dt", "4", "--clutter", "2", "--decoy"]
+    assert main([*args, "--json"]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     result = json.loads(out[-1])
     assert list(result) == ["straight"]
@@ -126,3 +138,4 @@ def test_markers_eval_json_last_line(capsys: pytest.CaptureFixture[str]) -> None
     assert r["frames"] == 2 and r["solved"] == 2 and r["yaw_failures"] == 0
     assert r["pos_rmse_cm"] < 3.0 and r["yaw_rmse_deg"] < 0.5
     assert r["report"]["rmse_cm"] == 2.45 and r["solutions_per_s"] > 0
+    assert r["options"] == {"dt_s": 4.0, "clutter": 2, "decoy": True, "survey_sigma_cm": 0.0}
