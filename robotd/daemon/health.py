@@ -83,13 +83,17 @@ class Component:
         self.rates: dict[str, RateMeter] = {}
         self.latencies: dict[str, LatencyStats] = {}
         self.changed_ns = clock_ns()
+        self.ok_ns = -1
 
     def set(self, state: str, reason: str | None = None) -> None:
         """Set the state; ``reason`` says why it is not ok and what to do."""
         if state not in STATE_ORDER:
             raise ValueError(f"state must be one of {list(STATE_ORDER)}, got {state!r}")
+        now = self._clock_ns()
         if (state, reason) != (self.state, self.reason):
-            self.changed_ns = self._clock_ns()
+            self.changed_ns = now
+        if state == "ok":
+            self.ok_ns = now  # the last time the part said it works (each frame, each batch)
         self.state = state
         self.reason = None if state == "ok" else reason
 

@@ -44,6 +44,7 @@ class Motion:
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
         self.goals_reached = 0
         self.last_gate_reason: str | None = None
+        self.holds: dict[str, str] = {}  # failed task -> why the wheels are held at zero
 
     @property
     def mode(self) -> str:
@@ -84,6 +85,26 @@ class Motion:
             reason = self.gate.estop_reason or self.stop_reason or "not started"
             raise CommandError(f"motion is stopped ({reason}); send start first")
 
+    def hold(self, name: str, reason: str) -> None:
+        """Zero the wheels now and keep them at zero until ``release(name)`` (a task failed).
+
+        Unlike :meth:`stop_now` the command is kept: a goto resumes (from rest) once the
+        failed part works again, a velocity command resumes if it has not expired.
+        """
+        if name not in self.holds:
+            log.warning("motors held: %s", reason)
+        self.holds[name] = reason
+        now = time.monotonic_ns()
+        self.ctl.limiter.reset(now)
+        self.ctl.nav.limiter.reset(now)
+        self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
+        self.daemon.mcu.send_wheels_soon(self.last_wheels)
+
+    def release(self, name: str) -> None:
+        """End the hold of ``name`` (its task runs again)."""
+        if self.holds.pop(name, None) is not None:
+            log.info("motors released: %s works again", name)
+
     def stop_now(self, reason: str) -> None:
         """Drop the command and send zero wheels at once (sync; safe from a signal handler).
 
@@ -118,6 +139,12 @@ class Motion:
             if out.output.reason is not None and self.gate.started:
                 log.info("safety gate holds the motors: %s", out.output.reason)
             self.last_gate_reason = out.output.reason
+        for name in [n for n in self.holds if self.daemon.task_recovered(n)]:
+            self.release(name)
+        if self.holds:
+            self.ctl.limiter.reset(t_ns)  # start again from rest when released
+            self.ctl.nav.limiter.reset(t_ns)
+            return np.zeros(self.ctl.drive.n_wheels)
         return out.output.wheel_rad_s
 
     async def run(self) -> None:
@@ -135,7 +162,10 @@ class Motion:
 
     def snapshot(self) -> dict[str, Any]:
         """The ``motion`` part of the health message."""
-        if self.gate.started:
+        reason: str | None
+        if self.gate.started and self.holds:
+            reason = "; ".join(self.holds.values())
+        elif self.gate.started:
             reason = self.last_gate_reason
         else:
             reason = self.gate.estop_reason or self.stop_reason or "not_started"

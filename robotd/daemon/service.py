@@ -65,6 +65,8 @@ GIL_SWITCH_INTERVAL_S: Final = 0.001
 # The heading button says nothing about position: a variance this wide leaves x, y alone.
 HEADING_ONLY_XY_VAR_M2: Final = 1e4
 HEADING_BUTTON_VAR_RAD2: Final = math.radians(1.0) ** 2  # the robot is placed by eye
+# The health component whose "ok" says a restarted task works again (default: its name).
+RECOVERY_COMPONENT: Final = {"vision": "camera", "pose": "publisher", "health": "daemon"}
 
 
 class Daemon:
@@ -108,6 +110,7 @@ class Daemon:
         self.stop_reason: str | None = None
         self._old_switch: float | None = None
         self._last_status = ""
+        self._failed_at: dict[str, int] = {}
 
     # --- lifecycle --------------------------------------------------------------------
 
@@ -223,8 +226,22 @@ class Daemon:
         return theta
 
     def _on_task_failure(self, name: str, err: BaseException) -> None:
-        self.motion.stop_now(f"task {name} failed: {err}")
+        # DESIGN.md 7: the motors stop. The command is kept and motion resumes (from rest)
+        # once the task works again, see task_recovered().
+        self.motion.hold(name, f"task {name} failed: {err}")
+        self._failed_at[name] = time.monotonic_ns()
         self.notifier.status(self.health.status_line())
+
+    def task_recovered(self, name: str) -> bool:
+        """Whether task ``name`` runs again after its last failure and its part works.
+
+        "Works" is the health of what the task serves: the camera's frames for the vision
+        task (a missing model keeps vision failed but must not keep the wheels held).
+        """
+        if not self.supervisor.alive(name):
+            return False
+        comp = self.health.component(RECOVERY_COMPONENT.get(name, name))
+        return comp.state == "ok" and comp.ok_ns > self._failed_at.get(name, 0)
 
     # --- publishing -------------------------------------------------------------------
 

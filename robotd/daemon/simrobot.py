@@ -14,7 +14,8 @@ It is the hardware side only, faithful at each interface the daemon touches:
   the fake chip the true turn rate.
 
 Nothing here runs on the event loop. Fault hooks for tests: :meth:`unplug_camera` /
-:meth:`replug_camera`, ``mcu`` (SimulatedMcu's own: reset, silence, vanish), ``imu``.
+:meth:`replug_camera`, :meth:`freeze_camera`, ``mcu`` (SimulatedMcu's own: reset,
+silence, vanish), ``imu_bus`` (the fake chip's error injection).
 """
 
 from __future__ import annotations
@@ -103,6 +104,8 @@ class SimRobot:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.camera_unplugged = False
+        self.camera_frozen = False
+        self._last_image: np.ndarray | None = None
         self.steps = 0
         self.frames_rendered = 0
         self.physics_lag_max_s = 0.0
@@ -177,6 +180,8 @@ class SimRobot:
         """The omni image at the world's pose now (called by the camera's grab thread)."""
         if self.camera_unplugged:
             raise CameraUnplugged("simulated camera unplugged")
+        if self.camera_frozen and self._last_image is not None:
+            return self._last_image.copy()  # a wedged driver: the same buffer, fresh stamps
         with self._lock:
             w = self.world
             x, y, th = w.pose
@@ -188,6 +193,7 @@ class SimRobot:
             x, y, th, obstacles=obstacles, ball=ball, variant=w.scene_variant, lighting=lighting
         )
         self.frames_rendered += 1
+        self._last_image = image
         return image
 
     def make_camera(self) -> Any:
@@ -204,3 +210,7 @@ class SimRobot:
     def replug_camera(self) -> None:
         """Bring the camera back."""
         self.camera_unplugged = False
+
+    def freeze_camera(self, frozen: bool = True) -> None:
+        """Make the camera repeat its last image (or stop doing so)."""
+        self.camera_frozen = frozen

@@ -22,6 +22,8 @@ import logging
 import time
 from typing import TYPE_CHECKING, Any, Final
 
+import numpy as np
+
 from robotd.config import Config
 from robotd.daemon.supervisor import raise_if_cancelling
 from robotd.errors import HardwareError, ModelError, SensorTimeoutError
@@ -36,6 +38,10 @@ log = logging.getLogger(__name__)
 
 MODEL_RETRY_S: Final = 5.0
 SHIPPED_MODEL: Final = "models/robotd-cnn.onnx"
+# A real sensor's noise makes two frames never byte-identical; a wedged V4L2 driver hands
+# out the same buffer again with fresh timestamps. This many repeats in a row: frozen.
+FROZEN_FRAMES: Final = 3
+FROZEN_STRIDE: Final = 8  # compare a sparse grid first: a moving image differs there at once
 INFER_THREAD_PREFIX: Final = "robotd-infer"
 PROB_DECIMALS: Final = 5  # 108 probabilities per frame: enough digits, a third of the bytes
 
@@ -81,6 +87,8 @@ class VisionTask:
         self.cnn_seq = 0
         self.results = 0
         self.accepted = 0
+        self._prev_image: np.ndarray | None = None
+        self.frozen_run = 0  # consecutive frames identical to the one before
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
         self._next_model_try = 0.0
 
@@ -134,8 +142,16 @@ class VisionTask:
                     cam_comp.fault("camera_lost")
                     raise
                 received_ns = time.monotonic_ns()
-                cam_comp.ok()
                 cam_comp.tick("frames")
+                if self._frozen(frame):
+                    cam_comp.fault("frozen_frames")
+                    if self.frozen_run >= FROZEN_FRAMES:
+                        cam_comp.failed(
+                            f"camera frozen: {self.frozen_run} identical frames in a row "
+                            "(a wedged driver); the CNN ignores them"
+                        )
+                    continue  # a repeated view says nothing new about where we are
+                cam_comp.ok()
                 cam_comp.latency_ms("capture_to_daemon", (received_ns - frame.t_ns) / 1e6)
                 if self.localizer is None:
                     if time.monotonic() >= self._next_model_try:
@@ -150,6 +166,21 @@ class VisionTask:
         finally:
             self.camera = None
             await asyncio.to_thread(camera.close)
+
+    def _frozen(self, frame: Frame) -> bool:
+        """Whether ``frame`` repeats the previous image exactly (sensor noise never does)."""
+        prev, self._prev_image = self._prev_image, frame.image
+        same = (
+            prev is not None
+            and prev.shape == frame.image.shape
+            and np.array_equal(
+                prev[::FROZEN_STRIDE, ::FROZEN_STRIDE],
+                frame.image[::FROZEN_STRIDE, ::FROZEN_STRIDE],
+            )
+            and np.array_equal(prev, frame.image)
+        )
+        self.frozen_run = self.frozen_run + 1 if same else 0
+        return bool(same)
 
     async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None

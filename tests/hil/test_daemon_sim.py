@@ -167,3 +167,39 @@ async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path
         await asyncio.wait_for(task, WAIT_S)
         ctx.destroy(linger=0)
     assert sim.pose == (x, y, th) or sim.pose != (0.0, 0.0, 0.0)  # readable after close
+
+
+async def test_a_lost_camera_holds_the_wheels_and_the_goal_resumes(no_model: Daemon) -> None:
+    """DESIGN.md 7: a failed task stops the motors; the command survives and resumes."""
+    d = no_model
+    assert d.sim is not None
+    await until(lambda: d.imu.samples > 20 and d.health.component("camera").state == "ok",
+                what="gyro and camera")  # fmt: skip
+    x, y, th = d.sim.pose
+    await cmd(d, cmd="set_pose", x=x, y=y, theta=th)
+    await cmd(d, cmd="start")
+    assert (await cmd(d, cmd="goto", x=x + 0.6, y=y, theta=th))["ok"]
+    await until(lambda: max(abs(w) for w in d.motion.last_wheels) > 1.0, what="driving")
+    d.sim.unplug_camera()
+    await until(lambda: "vision" in d.motion.holds, what="the hold")
+    assert not any(d.motion.last_wheels) and d.motion.mode == "goto"
+    assert d.motion.snapshot()["stop_reason"].startswith("task vision failed")
+    d.sim.replug_camera()
+    await until(lambda: d.motion.goals_reached >= 1, what="the goal after the camera is back")
+    tx, ty, _ = d.sim.pose
+    assert math.hypot(tx - (x + 0.6), ty - y) < 0.15
+
+
+async def test_frozen_camera_is_reported_and_not_used(no_model: Daemon) -> None:
+    d = no_model
+    assert d.sim is not None
+    cam = d.health.component("camera")
+    await until(lambda: cam.state == "ok", what="camera ok")
+    d.sim.freeze_camera()  # type: ignore[attr-defined]  # SimRobot's hook: a wedged driver
+    try:
+        await until(lambda: cam.state == "failed", what="frozen camera reported")
+        assert cam.reason is not None and "frozen" in cam.reason
+        assert cam.faults["frozen_frames"] >= 3
+    finally:
+        d.sim.freeze_camera(False)  # type: ignore[attr-defined]
+    await until(lambda: cam.state == "ok", what="camera ok again")
