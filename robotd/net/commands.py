@@ -84,14 +84,28 @@ class CommandServer:
             raise
         self.served = 0
         self.refused = 0
+        self.spurious_wakeups = 0
         self._closed = False
 
     async def serve(self) -> None:
-        """Answer requests forever (cancel the task to stop)."""
+        """Answer requests forever (cancel the task to stop).
+
+        Yields to the loop after every request: zmq.asyncio hands out queued messages
+        without suspending, so a client that pipelines thousands of requests would
+        otherwise hold the loop (and the 100 Hz control loop) for the whole backlog.
+        A spurious EAGAIN on receive (the socket's fd woke for a peer that then failed
+        its handshake, e.g. raw TCP garbage) is not a failure: the REP state is unchanged.
+        """
         while True:
-            parts = await self._sock.recv_multipart()
+            try:
+                parts = await self._sock.recv_multipart()
+            except zmq.Again:
+                self.spurious_wakeups += 1
+                await asyncio.sleep(0)
+                continue
             reply = await self.handle_request(parts)
             await self._sock.send_multipart([encode(reply)])
+            await asyncio.sleep(0)
 
     async def handle_request(self, parts: list[bytes]) -> dict[str, Any]:
         """The reply to one request (its frames as received); never raises but on cancel."""
