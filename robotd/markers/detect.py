@@ -34,6 +34,7 @@ from robotd.markers.geometry import (
     angle_between,
     look_at_rotation,
     pinhole_pixel_to_ray,
+    vector_to_bearing,
 )
 from robotd.markers.map import Marker, MarkerMap
 from robotd.markers.refine import diagonal_centre, refine_corners
@@ -73,6 +74,11 @@ class Observation:
     center: FloatArray
     view: str
     side_px: float
+
+    def bearings(self) -> tuple[FloatArray, FloatArray]:
+        """(azimuth, elevation) in rad of the centre and the four corners, shape (5,) each
+        (geometry.py conventions: azimuth CCW from the camera's forward axis)."""
+        return vector_to_bearing(np.vstack([self.center, self.corners]))
 
 
 def equirect_maps(view: View, eq_width: int, eq_height: int) -> tuple[np.ndarray, np.ndarray]:

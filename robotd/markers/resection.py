@@ -311,9 +311,13 @@ def solve(
             False, f"not enough markers: {len(ids)} seen {ids}, need {min_markers}", ids=tuple(ids)
         )
     rng = np.random.default_rng(seed)
-    hyps = _level_hypotheses(obs, marker_map, rng)
+    hyps = np.empty((0, 6))
     if initial is not None:
-        hyps = np.vstack([hyps, initial.vector()])
+        hyps = initial.vector()[None, :]
+    # A prior that explains every marker needs no RANSAC (the tracked case); one that
+    # does not is only one hypothesis among the triples'.
+    if initial is None or np.any(_centre_errors(hyps, obs, marker_map) >= HYPOTHESIS_GATE_RAD):
+        hyps = np.vstack([_level_hypotheses(obs, marker_map, rng), hyps])
     if len(hyps) == 0:
         return Resection(
             False, "no marker geometry to start from (markers in a line?)", ids=tuple(ids)

@@ -18,6 +18,7 @@ from robotd.markers.geometry import (
     bearing_to_equirect,
     vector_to_bearing,
     world_to_camera_dirs,
+    wrap_angle,
 )
 from robotd.markers.map import load_marker_map
 from robotd.markers.resection import Pose6
@@ -77,7 +78,14 @@ def test_marker_on_the_seam_is_found_once(
     assert sorted(o.id for o in obs) == list(range(8))  # all, each once
     assert corner_errors_px(obs, pose).max() < 0.5
     seam = next(o for o in obs if o.id == 4)
-    assert abs(vector_to_bearing(seam.center)[0]) == pytest.approx(math.pi, abs=0.002)
+    az_seen, el_seen = seam.bearings()  # centre, then the four corners
+    assert abs(az_seen[0]) == pytest.approx(math.pi, abs=0.002)
+    assert (az_seen[1:] > 0).sum() == 2  # two corners left of the seam, two right of it
+    truth_az, truth_el = vector_to_bearing(
+        world_to_camera_dirs(m.center[None], pose.position, pose.r_wc)
+    )
+    assert abs(wrap_angle(az_seen[0] - truth_az[0])) < 0.3 / PX_PER_RAD
+    assert abs(el_seen[0] - truth_el[0]) < 0.3 / PX_PER_RAD
 
 
 @pytest.mark.parametrize("az_deg", [45.0, 67.5, 135.0, -45.0])
