@@ -1,4 +1,11 @@
-"""The command REP socket: one JSON request in, one JSON reply out, never a silent drop.
+"""The command socket: one JSON request in, one JSON reply out, never a silent drop.
+
+Clients are REQ sockets (``request`` below, the monitor). The server side is a ROUTER
+that keeps each request's envelope and answers exactly that peer, rather than a REP:
+libzmq's REP mis-pairs the next reply after a peer that spoke garbage (a ZMTP/1.0
+"legacy" frame stream, e.g. random bytes on the port) — that reply goes to the dead peer
+and a legitimate client waits forever (tests/reliability/test_fuzz_commands.py). A message
+without a REQ envelope (no empty delimiter frame) has no one to answer and is dropped.
 
 Every request gets a reply. A malformed one (see :func:`robotd.net.schema.parse_command`)
 gets ``{"v": 1, "ok": false, "error": "..."}`` and never reaches the handler, so it
@@ -65,7 +72,7 @@ class CommandServer:
         # Who may command the robot (security.py): by default loopback only; a network
         # endpoint needs CURVE keys, else ConfigError before anything is bound.
         self.security = security or CommandSecurity()
-        self._sock = self._ctx.socket(zmq.REP)
+        self._sock = self._ctx.socket(zmq.ROUTER)  # REQ-compatible; see the module docstring
         self._sock.setsockopt(zmq.LINGER, LINGER_MS)
         self._sock.setsockopt(zmq.MAXMSGSIZE, ZMQ_MAXMSGSIZE_BYTES)
         try:
@@ -85,6 +92,7 @@ class CommandServer:
         self.served = 0
         self.refused = 0
         self.spurious_wakeups = 0
+        self.bad_envelopes = 0
         self._closed = False
 
     async def serve(self) -> None:
@@ -98,13 +106,19 @@ class CommandServer:
         """
         while True:
             try:
-                parts = await self._sock.recv_multipart()
+                frames = await self._sock.recv_multipart()
             except zmq.Again:
                 self.spurious_wakeups += 1
                 await asyncio.sleep(0)
                 continue
+            envelope, parts = _split_envelope(frames)
+            if envelope is None:
+                self.bad_envelopes += 1  # not a REQ peer: nobody to answer
+                await asyncio.sleep(0)
+                continue
             reply = await self.handle_request(parts)
-            await self._sock.send_multipart([encode(reply)])
+            # ROUTER never blocks: a reply to a peer that is gone (or not reading) is dropped.
+            await self._sock.send_multipart([*envelope, encode(reply)])
             await asyncio.sleep(0)
 
     async def handle_request(self, parts: list[bytes]) -> dict[str, Any]:
@@ -160,6 +174,17 @@ class CommandServer:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _split_envelope(frames: list[bytes]) -> tuple[list[bytes] | None, list[bytes]]:
+    """(the routing envelope up to and including the empty delimiter, the request frames).
+
+    ``(None, frames)`` when there is no delimiter after the ROUTER's routing id.
+    """
+    for i in range(1, len(frames)):
+        if frames[i] == b"":
+            return frames[: i + 1], frames[i + 1 :]
+    return None, frames
 
 
 async def request(
