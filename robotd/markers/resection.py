@@ -33,60 +33,17 @@ import numpy as np
 from scipy.optimize import least_squares, minimize
 
 from robotd.markers.detect import Observation
-from robotd.markers.geometry import (
-    FloatArray,
-    rot_x,
-    rot_y,
-    rot_z,
-    rpy_to_matrix,
-    tangent_basis,
-    wrap_angle,
-)
+from robotd.markers.geometry import FloatArray
 from robotd.markers.map import MarkerMap
+from robotd.markers.model import CornerResiduals, Pose6
+
+__all__ = ["SOLVERS", "Pose6", "Resection", "solve"]
 
 SOLVERS = ("lsq", "bfgs", "lbfgsb")
 HYPOTHESIS_GATE_RAD = math.radians(3.0)  # level-camera hypotheses ignore roll/pitch
 MAX_TRIPLES = 120  # all triples of up to 10 markers; a random subset beyond
 MAX_REJECT_ROUNDS = 3
 POSITION_SANITY_MARGIN_M = 0.5  # a solution this far outside the room box is not believed
-
-
-@dataclass(frozen=True)
-class Pose6:
-    """Camera pose: position (m, world frame) and roll, pitch, yaw (rad, geometry.py)."""
-
-    x: float
-    y: float
-    z: float
-    roll: float = 0.0
-    pitch: float = 0.0
-    yaw: float = 0.0
-
-    @classmethod
-    def from_vector(cls, v: Sequence[float] | FloatArray) -> Pose6:
-        """From ``[x, y, z, roll, pitch, yaw]``; angles wrapped."""
-        return cls(
-            float(v[0]),
-            float(v[1]),
-            float(v[2]),
-            float(wrap_angle(v[3])),
-            float(wrap_angle(v[4])),
-            float(wrap_angle(v[5])),
-        )
-
-    def vector(self) -> FloatArray:
-        """``[x, y, z, roll, pitch, yaw]``."""
-        return np.array([self.x, self.y, self.z, self.roll, self.pitch, self.yaw])
-
-    @property
-    def position(self) -> FloatArray:
-        """(x, y, z) in metres."""
-        return np.array([self.x, self.y, self.z])
-
-    @property
-    def r_wc(self) -> FloatArray:
-        """Camera-to-world rotation."""
-        return rpy_to_matrix(self.roll, self.pitch, self.yaw)
 
 
 @dataclass(frozen=True)
@@ -110,81 +67,6 @@ class Resection:
             return None
         idx = np.array([0, 1, 5])
         return np.asarray(self.cov6[np.ix_(idx, idx)])
-
-
-class _Problem:
-    """Corners of the selected observations with their world points and tangent bases."""
-
-    def __init__(self, obs: Sequence[Observation], marker_map: MarkerMap) -> None:
-        self.obs = list(obs)
-        world, meas = [], []
-        for ob in self.obs:
-            marker = marker_map.get(ob.id)
-            assert marker is not None
-            world.append(marker.corners())
-            meas.append(ob.corners)
-        self.world = np.concatenate(world)  # (4n, 3)
-        self.meas = np.concatenate(meas)
-        self.e1, self.e2 = tangent_basis(self.meas)
-
-    def residuals(self, p: FloatArray) -> FloatArray:
-        """Tangent-plane angular errors (rad): all e1 components, then all e2 components."""
-        r_wc = rpy_to_matrix(p[3], p[4], p[5])
-        d = (self.world - p[:3]) @ r_wc
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        diff = d - self.meas
-        return np.concatenate([np.sum(diff * self.e1, axis=1), np.sum(diff * self.e2, axis=1)])
-
-    def jacobian(self, p: FloatArray) -> FloatArray:
-        """Analytic d(residuals)/d[x, y, z, roll, pitch, yaw] (the solver calls it often)."""
-        roll, pitch, yaw = p[3], p[4], p[5]
-        rx, ry, rz = rot_x(roll), rot_y(pitch), rot_z(yaw)
-        r_wc = rz @ ry @ rx
-        dz = np.array(
-            [
-                [-math.sin(yaw), -math.cos(yaw), 0.0],
-                [math.cos(yaw), -math.sin(yaw), 0.0],
-                [0.0, 0.0, 0.0],
-            ]
-        )
-        dy = np.array(
-            [
-                [-math.sin(pitch), 0.0, math.cos(pitch)],
-                [0.0, 0.0, 0.0],
-                [-math.cos(pitch), 0.0, -math.sin(pitch)],
-            ]
-        )
-        dx = np.array(
-            [
-                [0.0, 0.0, 0.0],
-                [0.0, -math.sin(roll), -math.cos(roll)],
-                [0.0, math.cos(roll), -math.sin(roll)],
-            ]
-        )
-        v = self.world - p[:3]  # (N, 3) world offsets
-        d = v @ r_wc  # camera-frame offsets, row form of R^T v
-        norm = np.linalg.norm(d, axis=1, keepdims=True)
-        u = d / norm
-        # d/dp of d: position -> -R^T, angle k -> (dR/dk)^T v
-        dd = np.empty((len(v), 3, 6))
-        dd[:, :, 0:3] = -r_wc.T[None, :, :]
-        dd[:, :, 3] = v @ (rz @ ry @ dx)
-        dd[:, :, 4] = v @ (rz @ dy @ rx)
-        dd[:, :, 5] = v @ (dz @ ry @ rx)
-
-        # du = (I - u u^T) dd / |d|; project on e1, e2
-        def project(e: FloatArray) -> FloatArray:
-            eu = np.sum(e * u, axis=1, keepdims=True)
-            w = (e - eu * u) / norm  # (N, 3)
-            return np.einsum("ni,nij->nj", w, dd)
-
-        return np.concatenate([project(self.e1), project(self.e2)])
-
-    def per_marker_rms(self, p: FloatArray) -> FloatArray:
-        r = self.residuals(p)
-        n = len(self.obs)
-        sq = (r[: 4 * n] ** 2 + r[4 * n :] ** 2).reshape(n, 4)
-        return np.asarray(np.sqrt(sq.mean(axis=1)))
 
 
 def _level_hypotheses(
@@ -252,7 +134,7 @@ def _centre_errors(
 
 
 def _refine(
-    problem: _Problem, p0: FloatArray, method: str, f_scale: float
+    problem: CornerResiduals, p0: FloatArray, method: str, f_scale: float
 ) -> tuple[FloatArray, int]:
     if method == "lsq":
         res = least_squares(
@@ -341,11 +223,11 @@ def solve(
     for _ in range(MAX_REJECT_ROUNDS + 1):
         if len({ob.id for ob in inliers}) < min_markers:
             break
-        problem = _Problem(inliers, marker_map)
+        problem = CornerResiduals(inliers, marker_map)
         p, n = _refine(problem, p, method, f_scale)
         nfev += n
         # Re-admit markers the level hypothesis misjudged (a tilted camera), drop bad ones.
-        everyone = _Problem(obs, marker_map)
+        everyone = CornerResiduals(obs, marker_map)
         rms = everyone.per_marker_rms(p)
         keep = [ob for ob, e in zip(obs, rms, strict=True) if e <= outlier_gate_rad]
         if {id(o) for o in keep} == {id(o) for o in inliers}:
@@ -362,7 +244,7 @@ def solve(
             rejected_ids=tuple(rejected),
             nfev=nfev,
         )
-    problem = _Problem(inliers, marker_map)
+    problem = CornerResiduals(inliers, marker_map)
     rms_all = problem.per_marker_rms(p)
     if np.any(rms_all > outlier_gate_rad):
         return Resection(

@@ -132,3 +132,20 @@ def test_prior_pose_is_only_a_hypothesis() -> None:
 def test_unknown_method_is_a_value_error() -> None:
     with pytest.raises(ValueError, match="lsq"):
         solve([], MAP, method="newton")
+
+
+def test_analytic_jacobian_matches_finite_differences() -> None:
+    from robotd.markers.model import CornerResiduals
+
+    truth = POSES[3]
+    problem = CornerResiduals(observe(truth, noise_rad=0.001), MAP)
+    p = truth.vector() + np.array([0.02, -0.01, 0.03, 0.01, -0.02, 0.05])
+    h = 1e-6
+    numeric = np.stack(
+        [
+            (problem.residuals(p + h * e) - problem.residuals(p - h * e)) / (2 * h)
+            for e in np.eye(6)
+        ],
+        axis=1,
+    )
+    assert np.allclose(problem.jacobian(p), numeric, atol=1e-7)
