@@ -37,11 +37,11 @@ def _frames() -> tuple[MarkerLocalizer, list[Any]]:
 
 def _track() -> Callable[[], Any]:
     loc, (first, second) = _frames()
-    prior = loc.locate(first)
+    prior = loc.locate(first, t_ns=0)
 
     def run() -> Any:
-        loc._prev, loc._last = None, prior.pose  # the same prior every call
-        fix = loc.locate(second)
+        loc.set_prior(prior.pose, 0)  # the same prior every call
+        fix = loc.locate(second, t_ns=200_000_000)
         assert fix.ok and fix.mode == "track", fix.reason
         return fix
 

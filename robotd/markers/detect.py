@@ -182,6 +182,7 @@ class MarkerDetector:
         return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
 
     def check_size(self, frame: np.ndarray) -> None:
+        """ValueError naming both sizes if ``frame`` is not ``eq_width`` x ``eq_height``."""
         if frame.shape[0] != self.eq_height or frame.shape[1] != self.eq_width:
             raise ValueError(
                 f"equirect frame is {frame.shape[1]}x{frame.shape[0]}, expected "

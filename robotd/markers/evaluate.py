@@ -131,7 +131,7 @@ def evaluate_route(
             truth.x, truth.y, truth.z, truth.roll, truth.pitch, truth.yaw, clutter=clutter, rng=rng
         )
         t0, c0 = time.perf_counter(), time.process_time()
-        fix: MarkerFix = loc.locate(img)
+        fix: MarkerFix = loc.locate(img, t_ns=round(float(t) * 1e9))  # the frame's sim time
         pipeline_s += time.perf_counter() - t0
         cpu_s += time.process_time() - c0
         if i in cold_at:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +25,8 @@ from robotd.markers.resection import Pose6, Resection, solve
 
 MAX_VIEW_ANGLE_DEG = 80.0  # markers seen more obliquely than this are not looked for
 PATCH_SIZE_FACTOR = 1.6  # patch half-width in units of the marker's angular radius
+MAX_EXTRAPOLATION = 3.0  # frames: a longer gap predicts no further than three steps
+NEAR_MARKER_M = 1.0  # a translation step is turned into a bearing change at this range
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -100,8 +103,7 @@ class MarkerLocalizer:
         self.gate_rad = math.radians(outlier_gate_deg)
         self.tracking, self.margin_rad = tracking, math.radians(track_margin_deg)
         self.full_search_every = full_search_every
-        self._last: Pose6 | None = None
-        self._prev: Pose6 | None = None
+        self._fixes: deque[tuple[int, Pose6]] = deque(maxlen=2)  # (t_ns, pose), newest last
         self._since_search = 0
         self.counts = {"frames": 0, "fixes": 0, "searches": 0, "tracked": 0, "fallbacks": 0}
 
@@ -137,23 +139,36 @@ class MarkerLocalizer:
 
     def reset(self) -> None:
         """Forget the track (after a kidnap, or between unrelated image sequences)."""
-        self._last = self._prev = None
+        self._fixes.clear()
+
+    def set_prior(self, pose: Pose6, t_ns: int) -> None:
+        """Track from this pose (e.g. the EKF's estimate) instead of the last fix."""
+        self._fixes.clear()
+        self._fixes.append((t_ns, pose))
+
+    @property
+    def last_fix(self) -> Pose6 | None:
+        """The newest pose this localizer produced (or was given), None when lost."""
+        return self._fixes[-1][1] if self._fixes else None
 
     # --- prediction ------------------------------------------------------------------------
-    def _predicted(self) -> tuple[Pose6, float] | None:
-        """Predicted pose and the extra angular margin its uncertainty deserves (rad)."""
-        if self._last is None:
+    def _predicted(self, t_ns: int) -> tuple[Pose6, float] | None:
+        """Pose predicted for ``t_ns`` (constant velocity over the last two fixes) and the
+        extra angular margin its uncertainty deserves (rad)."""
+        if not self._fixes:
             return None
-        if self._prev is None:
-            return self._last, 0.0
-        a, b = self._prev.vector(), self._last.vector()
+        if len(self._fixes) == 1:
+            return self._fixes[0][1], 0.0
+        (t1, p1), (t2, p2) = self._fixes
+        a, b = p1.vector(), p2.vector()
         step = b - a
         step[3:] = wrap_angle(step[3:])
-        pred = Pose6.from_vector(b + step)
+        scale = (t_ns - t2) / (t2 - t1) if t2 > t1 else 1.0
+        step *= min(max(scale, 0.0), MAX_EXTRAPOLATION)
         # An unmodelled change of speed moves bearings by up to about one step's rotation
-        # plus one step's translation seen from the nearest marker.
-        extra = abs(float(step[5])) + float(np.linalg.norm(step[:3])) / 1.0
-        return pred, extra
+        # plus one step's translation seen from a near marker.
+        extra = abs(float(step[5])) + float(np.linalg.norm(step[:3])) / NEAR_MARKER_M
+        return Pose6.from_vector(b + step), extra
 
     def _track_requests(
         self, pose: Pose6, extra_rad: float
@@ -188,7 +203,7 @@ class MarkerLocalizer:
         result: Resection | None = None
         obs: list[Observation] = []
         mode = "search"
-        predicted = None if (force_search or not self.tracking) else self._predicted()
+        predicted = None if (force_search or not self.tracking) else self._predicted(t_ns)
         due = self.full_search_every > 0 and self._since_search >= self.full_search_every
         if predicted is not None and not due:
             pose, extra = predicted
@@ -199,7 +214,7 @@ class MarkerLocalizer:
                 self.counts["fallbacks"] += 1
         if result is None or not result.ok:
             obs = self.detector.search(equirect_bgr)
-            result = self._solve(obs, self._last)
+            result = self._solve(obs, self.last_fix)
             mode = "search"
             self.counts["searches"] += 1
             self._since_search = 0
@@ -220,7 +235,7 @@ class MarkerLocalizer:
                 elapsed_s=elapsed,
             )
         self.counts["fixes"] += 1
-        self._prev, self._last = self._last, result.pose
+        self._fixes.append((t_ns, result.pose))
         p = result.pose
         return MarkerFix(
             True,

@@ -53,6 +53,15 @@ def test_first_fix_searches_then_tracks(renderer: EquirectRenderer) -> None:
     assert loc.counts["searches"] == 1 and loc.counts["tracked"] == 2
 
 
+def test_a_prior_from_the_ekf_is_tracked_from(renderer: EquirectRenderer) -> None:
+    truth = Pose6(6.0, 4.0, 4.0, 0.002, 0.001, -2.0)
+    loc = MarkerLocalizer(MAP)
+    loc.set_prior(Pose6(6.05, 3.97, 4.0, 0.0, 0.0, -2.03), t_ns=0)  # 6 cm and 2 deg off
+    fix = loc.locate(frame(renderer, truth), t_ns=100_000_000)
+    assert_close(fix, truth)
+    assert fix.mode == "track" and loc.last_fix == fix.pose
+
+
 def test_lost_track_falls_back_to_a_search(renderer: EquirectRenderer) -> None:
     loc = MarkerLocalizer(MAP)
     a, b = Pose6(3.0, 3.0, 4.0, 0, 0, 0.0), Pose6(7.0, 7.5, 4.0, 0, 0, 2.5)
