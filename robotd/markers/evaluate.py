@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd.errors import ConfigError
 from robotd.markers.geometry import wrap_angle
 from robotd.markers.localizer import MarkerFix, MarkerLocalizer
 from robotd.markers.map import Marker, MarkerMap
@@ -104,7 +105,11 @@ def evaluate_route(
     markers = list(marker_map.markers)
     if opts.decoy:
         markers.append(_decoy(marker_map, rng))
-    assert marker_map.room is not None
+    if marker_map.room is None:
+        raise ConfigError(
+            f"marker map {marker_map.source} has no [room]: markers-eval renders the room, "
+            "add [room] size_x_m / size_y_m / height_m"
+        )
     renderer = EquirectRenderer(
         marker_map.room,
         marker_map.dictionary,
