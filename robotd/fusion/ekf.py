@@ -43,7 +43,11 @@ log = logging.getLogger(__name__)
 MAX_PREDICT_STEP_S = 0.05  # sub-step longer gaps so the mid-point heading stays accurate
 GYRO_STALE_NS = 100_000_000  # no gyro for 0.1 s: the wheels' turn rate turns the heading
 GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: not a reading
-ZUPT_MIN_SAMPLES = 3  # odometry samples with not one tick moved: the robot stands still
+# Odometry samples (100 Hz) with not one tick moved before the robot counts as standing:
+# the motors take ~0.1 s to spin down, and a wheel creeping under a tick per sample
+# still turns the robot slowly. The gyro must agree (well under a degree per second).
+ZUPT_MIN_SAMPLES = 10
+ZUPT_MAX_RATE_RAD_S = 0.01
 ZUPT_SIGMA_M_S = 0.005  # at rest: velocity noise (a push while the wheels stand)
 ZUPT_SIGMA_RAD_S = 0.001  # at rest: turn rate noise (0.06 deg/s; motors holding, vibration)
 THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
@@ -141,6 +145,8 @@ class PoseEkf:
             min_rejects=params.kidnap_min_rejects,
             reject_frac=params.kidnap_reject_frac,
             spread_m=params.kidnap_spread_m,
+            min_offset_m=params.push_min_offset_m,
+            shift_m=params.kidnap_shift_m,
         )
 
     @classmethod
@@ -465,8 +471,11 @@ class PoseEkf:
         # samples in a row mean a robot at rest, far more surely than the noise floor that
         # covers tick quantisation while driving. At rest the gyro reads its bias alone.
         self._still = self._still + 1 if u == v == om == 0.0 else 0
-        if self._still >= ZUPT_MIN_SAMPLES:
+        gyro = self._gyro_in
+        calm = gyro is None or abs(gyro[1] - x[m.BIAS]) < ZUPT_MAX_RATE_RAD_S
+        if self._still >= ZUPT_MIN_SAMPLES and calm:
             sv, sw = min(sv, ZUPT_SIGMA_M_S), min(sw, ZUPT_SIGMA_RAD_S)
+            self.stats.still_updates += 1
         self._wheel_in = (t_ns, om)
         gyro = self._gyro_in
         if gyro is not None and t_ns - gyro[0] <= GYRO_STALE_NS:
@@ -530,18 +539,24 @@ class PoseEkf:
         if ev.shift is not None:
             self._shift(ev.shift)
         elif first:
-            verdict = self._kidnap.observe(ev.t_ns, y, ok)
+            verdict = self._kidnap.observe(ev.t_ns, y, ok, z)
             if verdict is not None:
-                ev.shift = verdict.offset_xy
-                self._shift(ev.shift)
                 self._kidnap.reset()
-                self.stats.kidnaps += 1
-                self.stats.last_kidnap_t_ns = ev.t_ns
-                log.warning(
-                    "vision disagrees persistently (%d of %d fixes rejected, spread %.2f m): "
-                    "kidnapped robot, re-initialising position by (%.2f, %.2f) m",
-                    verdict.n_rejected, verdict.n_total, verdict.spread_m, *verdict.offset_xy,
-                )  # fmt: skip
+                ev.shift = verdict.offset_xy
+                off = math.hypot(*verdict.offset_xy)
+                if off >= p.kidnap_shift_m:
+                    self.stats.kidnaps += 1
+                    self.stats.last_kidnap_t_ns = ev.t_ns
+                    log.warning(
+                        "vision disagrees persistently (%d of %d fixes, spread %.2f m): "
+                        "kidnapped robot, re-initialising position by (%.2f, %.2f) m",
+                        verdict.n_rejected, verdict.n_total, verdict.spread_m, *verdict.offset_xy,
+                    )  # fmt: skip
+                else:
+                    self.stats.pushes += 1
+                    log.info("vision disagrees by %.2f m consistently (pushed?): widening the "
+                             "position uncertainty", off)  # fmt: skip
+                self._shift(ev.shift)
         return ok
 
     def _inflation(self, source: str, t_ns: int) -> FloatArray:
@@ -563,14 +578,19 @@ class PoseEkf:
         return np.clip(1.0 / np.maximum(fresh, 1e-9), 1.0, p.vision_max_inflation)
 
     def _shift(self, offset: tuple[float, float]) -> None:
-        kf = self._kf
-        kf.x[m.X] += offset[0]
-        kf.x[m.Y] += offset[1]
-        kf.P[0:2, :] = 0.0
-        kf.P[:, 0:2] = 0.0
-        kf.P[0, 0] = kf.P[1, 1] = self.params.kidnap_sigma_m**2
+        """Answer a consistent vision offset: move by it if large (kidnapped), else widen P."""
+        kf, p = self._kf, self.params
+        if math.hypot(*offset) >= p.kidnap_shift_m:
+            kf.x[m.X] += offset[0]
+            kf.x[m.Y] += offset[1]
+            kf.P[0:2, :] = 0.0
+            kf.P[:, 0:2] = 0.0
+            kf.P[0, 0] = kf.P[1, 1] = p.kidnap_sigma_m**2
+            self._source = "reinit"
+        else:  # pushed: let the next fixes pull the position over
+            kf.P[0, 0] += offset[0] ** 2 + p.kidnap_sigma_m**2 / 4
+            kf.P[1, 1] += offset[1] ** 2 + p.kidnap_sigma_m**2 / 4
         self._vision.clear()
-        self._source = "reinit"
 
     def _apply_pose(self, ev: Event, first: bool) -> bool:
         z, r, source = ev.data

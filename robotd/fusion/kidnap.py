@@ -1,21 +1,27 @@
 """Kidnapped-robot detection: vision that disagrees with the filter persistently and consistently.
 
 A single wrong CNN cell is an outlier (the gate rejects it); a robot that was picked up
-and put down elsewhere makes *every* fix disagree, and by the *same* offset, once the
-motion since each capture is accounted for. The detector therefore watches the
-residuals ``z - h(x)`` of position fixes, each taken at the fix's own capture time
-against the odometry-propagated state (so robot motion cancels out), and declares a
-kidnapping when, among the last ``ceil(min_rejects / reject_frac)`` fixes (none older
-than ``window_s``):
+and put down elsewhere — or shoved half a metre by another robot while its wheels stood
+still — makes *every* fix disagree, and by the *same* offset, once the motion since each
+capture is accounted for. The detector therefore watches the residuals ``z - h(x)`` of
+position fixes, each taken at the fix's own capture time against the
+odometry-propagated state (so robot motion cancels out). A fix *disagrees* when the
+gate rejected it or its residual is at least ``min_offset_m`` along x or y. The verdict comes
+when, among the last ``ceil(min_rejects / reject_frac)`` fixes (none older than
+``window_s``):
 
-- at least ``min_rejects`` were rejected by the gate (so at least ``reject_frac`` of
-  them), and
-- the rejected residuals agree with each other: their median absolute deviation from
-  the median is below ``spread_m`` in both axes.
+- at least ``min_rejects`` disagreed (so at least ``reject_frac`` of them), and
+- the disagreeing residuals agree with each other: their median absolute deviation
+  from the median is below ``spread_m`` in both axes, and
+- unless the offset is large (``shift_m``, a kidnapping), the disagreeing fixes came
+  from more than one cell (their positions span ``min_span_m``) and agree more tightly
+  (``push_spread_m``): a cell-level fix is off by the same amount for as long as the
+  robot stays in one cell, so one cell's worth of consistent offset is quantisation.
 
 Scattered outliers fail the last test; a kidnapping passes both after about
-``min_rejects`` fixes (0.6 s at 10 Hz with the defaults). The answer is the median offset, which the filter adds to its
-position (and inflates the position covariance).
+``min_rejects`` fixes (0.5 s at 12 Hz with the defaults). The answer is the median
+offset; the filter moves its position by it when it is large (a kidnapping) and
+otherwise widens its position covariance so that the next fixes pull it over (a push).
 """
 
 from __future__ import annotations
@@ -47,12 +53,19 @@ class KidnapDetector:
         window_s: the oldest fix considered (s before the newest).
         min_rejects: rejected fixes needed inside the window.
         reject_frac: minimum share of rejected fixes among the fixes considered.
-        spread_m: maximum median absolute deviation (m) of the rejected residuals.
+        spread_m: maximum median absolute deviation (m) of the disagreeing residuals.
+        min_offset_m: an accepted fix this far off along x or y also disagrees (choose it
+            above half a cell: a cell-level fix is off by up to that much per axis).
+        shift_m: offsets at least this long need no span (a kidnapping).
+        min_span_m: the spread of fix positions that shows more than one cell.
+        push_spread_m: ``spread_m`` for offsets shorter than ``shift_m``.
     """
 
     def __init__(
-        self, *, window_s: float, min_rejects: int, reject_frac: float, spread_m: float
-    ) -> None:
+        self, *, window_s: float, min_rejects: int, reject_frac: float, spread_m: float,
+        min_offset_m: float = float("inf"), shift_m: float = 0.0, min_span_m: float = 0.5,
+        push_spread_m: float = 0.15,
+    ) -> None:  # fmt: skip
         if window_s <= 0 or min_rejects < 2 or not 0.0 <= reject_frac <= 1.0 or spread_m <= 0:
             raise ValueError(
                 "kidnap detector needs window_s > 0, min_rejects >= 2, 0 <= reject_frac <= 1, "
@@ -62,22 +75,31 @@ class KidnapDetector:
         self.min_rejects = min_rejects
         self.reject_frac = reject_frac
         self.spread_m = spread_m
+        self.min_offset_m = min_offset_m
+        self.shift_m = shift_m
+        self.min_span_m = min_span_m
+        self.push_spread_m = push_spread_m
         self.n_recent = math.ceil(min_rejects / max(reject_frac, 1e-9))
-        self._log: deque[tuple[int, bool, float, float]] = deque(maxlen=self.n_recent)
+        self._log: deque[tuple[int, bool, float, float, float, float]] = deque(maxlen=self.n_recent)
 
     def reset(self) -> None:
         """Forget the window (after a re-initialisation or ``set_pose``)."""
         self._log.clear()
 
-    def observe(self, t_ns: int, residual_xy: FloatArray, accepted: bool) -> KidnapVerdict | None:
-        """Record one position fix's residual (m) at capture time ``t_ns``; a verdict or None."""
-        self._log.append((t_ns, accepted, float(residual_xy[0]), float(residual_xy[1])))
+    def observe(
+        self, t_ns: int, residual_xy: FloatArray, accepted: bool, z_xy: FloatArray | None = None
+    ) -> KidnapVerdict | None:
+        """Record one fix: residual (m) at capture time ``t_ns``, the fix itself ``z_xy`` (m)."""
+        rx, ry = float(residual_xy[0]), float(residual_xy[1])
+        zx, zy = (math.nan, math.nan) if z_xy is None else (float(z_xy[0]), float(z_xy[1]))
+        agrees = accepted and max(abs(rx), abs(ry)) < self.min_offset_m
+        self._log.append((t_ns, agrees, rx, ry, zx, zy))
         newest = max(t_ns, self._log[-1][0])
         while self._log and self._log[0][0] < newest - self.window_ns:
             self._log.popleft()
-        if accepted:
+        if agrees:
             return None
-        rejected = [(rx, ry) for _, ok, rx, ry in self._log if not ok]
+        rejected = [(x, y) for _, ok, x, y, _, _ in self._log if not ok]
         n_rej, n_all = len(rejected), len(self._log)
         if n_rej < self.min_rejects:
             return None
@@ -87,6 +109,11 @@ class KidnapDetector:
         spread = float(mad.max())
         if spread > self.spread_m:
             return None
+        if math.hypot(*med) < self.shift_m:  # a push, not a kidnapping: be stricter
+            z = np.asarray([(a, b) for _, ok, _, _, a, b in self._log if not ok])
+            span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
+            if span < self.min_span_m or spread > self.push_spread_m:
+                return None
         return KidnapVerdict(
             offset_xy=(float(med[0]), float(med[1])),
             n_rejected=n_rej,

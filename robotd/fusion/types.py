@@ -51,7 +51,9 @@ class FusionStats:
     kidnaps: int = 0
     last_kidnap_t_ns: int | None = None
     heading_resets: int = 0
+    pushes: int = 0  # consistent moderate vision offsets answered by widening P
     unsure: int = 0  # CNN results refused for too little local probability
+    still_updates: int = 0  # odometry samples applied as zero-velocity updates (replays too)
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -74,5 +76,7 @@ class FusionStats:
             "kidnaps": self.kidnaps,
             "last_kidnap_t_ns": self.last_kidnap_t_ns,
             "heading_resets": self.heading_resets,
+            "pushes": self.pushes,
             "unsure": self.unsure,
+            "still_updates": self.still_updates,
         }

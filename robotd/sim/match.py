@@ -57,6 +57,8 @@ TRACK_HEADING_GAIN_1_S = 3.0
 AVOID_RANGE_M = 0.8  # clearance (m, rim to rim) at which the driver starts to steer away
 AVOID_PUSH_M_S = 2.0  # speed away from another robot at contact
 AVOID_LOOKAHEAD_S = 0.4  # steer away from where the other robot will be
+HOLD_TOLERANCE_M = 0.05  # at a standing reference the driver stops within this...
+HOLD_TOLERANCE_DEG = 2.0  # ...and this, and moves again beyond twice as much
 KIDNAP_MIN_M, KIDNAP_MAX_M = 2.5, 5.0
 MATCH_AREA = (0.75, 0.75, 6.0, 8.25)  # x0, y0, x1, y1 (m): inside the 6.75 x 9 m grid
 GRAVITY_M_S2 = 9.80665
@@ -212,6 +214,7 @@ class _MatchRig:
         self.limiter = VelocityLimiter(MotionLimits.from_config(cfg.control))
         self.grid = Grid()
         self.pending: deque[_Pending] = deque()
+        self.holding = False
         self.t_start_ns = T0_NS
         self.trace = MatchTrace(duration_s=duration_s, seed=seed, kidnap_t_s=self.kidnap.t_s)
 
@@ -320,6 +323,17 @@ class _MatchRig:
             vy + TRACK_GAIN_1_S * (ry - est.y),
             om + TRACK_HEADING_GAIN_1_S * dth,
         )
+        # At a standing reference, stand still once close enough (with hysteresis), as a
+        # robot at its goal does, instead of chasing every few-cm move of the estimate.
+        err = math.hypot(rx - est.x, ry - est.y)
+        resting = math.hypot(vx, vy) < 1e-3 and abs(om) < 1e-3
+        tol, tol_th = HOLD_TOLERANCE_M, math.radians(HOLD_TOLERANCE_DEG)
+        if not resting or err > 2 * tol or abs(dth) > 2 * tol_th:
+            self.holding = False
+        elif err < tol and abs(dth) < tol_th:
+            self.holding = True
+        if self.holding:
+            want = FieldVelocity()
         want = self._avoid(want)
         out = self.gate.apply(t_ns, self.limiter.limit(t_ns, want), est.theta)
         if out.reason is not None:

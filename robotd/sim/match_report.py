@@ -119,6 +119,8 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "gate_stops": trace.gate_stops,
         "contact_s": trace.contacts * 0.005,
         "replays": trace.ekf_stats.get("replays"),
+        "still_updates": trace.ekf_stats.get("still_updates"),
+        "push_resets": trace.ekf_stats.get("pushes"),
         "wall_s": trace.wall_s,
         "realtime_factor": trace.duration_s / trace.wall_s if trace.wall_s > 0 else math.nan,
     }
