@@ -185,6 +185,8 @@ class FusionSection:
     kidnap_min_rejects: int = opt(6, min=2, doc="rejected fixes in the window before re-initialising")
     kidnap_reject_frac: float = opt(0.75, min=0.01, max=1.0, doc="share of the recent fixes rejected")
     kidnap_spread_m: float = opt(0.4, min=0.01, doc="rejected fixes must agree within this (MAD)")
+    kidnap_shift_m: float = opt(1.0, min=0.0, doc="consistent offsets this long move the position (kidnapped)")
+    push_min_offset_m: float = opt(0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)")
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
 
 
