@@ -124,6 +124,10 @@ async def _realtime_run(cfg: Config, warmup_s: float, run_s: float) -> dict[str,
         "vision_state": vision.state,
         "vision_reason": vision.reason,
         "ekf_replays": daemon.ekf.stats.replays,
+        "ekf_replayed_events": daemon.ekf.stats.replayed_events,
+        "feed_dropped": daemon.feed.dropped,
+        "feed_pushed": daemon.feed.pushed,
+        "feed_delay_ms": daemon.feed.delay_ns / 1e6,
     }
     f2p = vision.latencies["frame_to_pose"].summary()
     out["frame_to_pose_p99_ms"] = f2p["p99"] if f2p["n"] else None

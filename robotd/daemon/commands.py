@@ -65,6 +65,7 @@ class CommandHandler:
 
     def _cmd_set_pose(self, x: float, y: float, theta: float) -> dict[str, Any]:
         d = self.daemon
+        d.feed.flush_all()  # measurements from before the robot was placed go in first
         d.ekf.set_pose(time.monotonic_ns(), x, y, theta)
         d.heading_offset_for(theta)
         d.publish_pose()

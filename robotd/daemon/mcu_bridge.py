@@ -201,10 +201,11 @@ class McuBridge:
         tpr = link.identity.ticks_per_rev if link.identity else self.cfg.drive.ticks_per_rev
         dticks = np.array([_wrap_i32(b - a) for a, b in zip(prev[1], msg.ticks, strict=True)])
         self.wheel_rad_s = dticks * (2.0 * math.pi / tpr) / dt
-        # Stamped at the interval's end, not its middle: MCU messages then reach the
-        # filter in time order and never make it replay (a 5 ms lag of a mean speed).
-        t_end = link.mcu_time_to_ns(msg.mcu_time_us) or now_ns
-        self.daemon.ekf.update_wheels(min(t_end, now_ns), self.wheel_rad_s)
+        # A mean speed over the interval belongs to its middle; the feed puts it in time
+        # order with the gyro samples.
+        t_end = min(link.mcu_time_to_ns(msg.mcu_time_us) or now_ns, now_ns)
+        t_mid = t_end - int(dt * 0.5e9)
+        self.daemon.feed.push(t_mid, self.daemon.ekf.update_wheels, self.wheel_rad_s)
         self.daemon.motion.gate.sensor_seen("odometry", now_ns)
 
     # --- commands out -------------------------------------------------------------------

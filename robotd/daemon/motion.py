@@ -125,6 +125,7 @@ class Motion:
     def step(self, t_ns: int) -> np.ndarray:
         """One control tick at ``t_ns``: the wheel speeds (rad/s) to send."""
         ekf = self.daemon.ekf
+        self.daemon.feed.flush()
         est = ekf.estimate(max(t_ns, ekf.t_ns or 0))
         self.gate.pose_seen(t_ns, _sigma_xy(est.cov3))
         was = self.mode

@@ -30,6 +30,7 @@ import zmq.asyncio
 
 from robotd.config import Config
 from robotd.daemon.commands import CommandHandler
+from robotd.daemon.feed import MeasurementFeed
 from robotd.daemon.health import Health
 from robotd.daemon.imu import ImuTask
 from robotd.daemon.loops import RateLoop
@@ -90,6 +91,7 @@ class Daemon:
         self.notifier = notifier or SdNotifier()
         self.health = Health()
         self.ekf = PoseEkf.from_config(cfg)
+        self.feed = MeasurementFeed()  # odometry and gyro reach the EKF in time order
         self.supervisor = Supervisor(self.health, on_failure=self._on_task_failure)
         self._ctx = context or zmq.asyncio.Context()
         self._own_ctx = context is None
@@ -216,6 +218,7 @@ class Daemon:
         very different heading), the operator's word wins: the pose is reset at the
         current position with the new heading. Returns the heading set (rad).
         """
+        self.feed.flush_all()  # what was measured before the press goes in first
         now = time.monotonic_ns()
         self.heading_offset_for(theta)
         est = self.ekf.estimate(max(now, self.ekf.t_ns or 0))
@@ -247,6 +250,7 @@ class Daemon:
 
     def publish_pose(self, est: PoseEstimate | None = None) -> dict[str, Any]:
         """Publish the current estimate now (also called right after a vision update)."""
+        self.feed.flush()
         est = est or self.ekf.estimate(max(time.monotonic_ns(), self.ekf.t_ns or 0))
         cov = [float(c) for c in est.cov3.reshape(-1)]
         msg = pose_message(

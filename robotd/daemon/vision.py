@@ -201,6 +201,7 @@ class VisionTask:
         self.onnx_s_total += result.infer_s
         accepted = False
         if result.usable:
+            d.feed.flush(until_ns=frame.t_ns)  # the fix lands in time order, no replay
             accepted = d.ekf.update_position(frame.t_ns, result.xy, result.cov, "cnn")
             d.last_cell = (int(result.cell), float(result.p))
         else:
