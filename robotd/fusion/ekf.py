@@ -547,6 +547,8 @@ class PoseEkf:
                 if off >= p.kidnap_shift_m:
                     self.stats.kidnaps += 1
                     self.stats.last_kidnap_t_ns = ev.t_ns
+                    self.stats.kidnap_times_ns[:-99] = []  # keep the last 100
+                    self.stats.kidnap_times_ns.append(ev.t_ns)
                     log.warning(
                         "vision disagrees persistently (%d of %d fixes, spread %.2f m): "
                         "kidnapped robot, re-initialising position by (%.2f, %.2f) m",

@@ -50,6 +50,7 @@ class FusionStats:
     too_old: int = 0
     kidnaps: int = 0
     last_kidnap_t_ns: int | None = None
+    kidnap_times_ns: list[int] = field(default_factory=list)  # capture times of the verdicts
     heading_resets: int = 0
     pushes: int = 0  # consistent moderate vision offsets answered by widening P
     unsure: int = 0  # CNN results refused for too little local probability
@@ -75,6 +76,7 @@ class FusionStats:
             "too_old": self.too_old,
             "kidnaps": self.kidnaps,
             "last_kidnap_t_ns": self.last_kidnap_t_ns,
+            "kidnap_times_ns": list(self.kidnap_times_ns),
             "heading_resets": self.heading_resets,
             "pushes": self.pushes,
             "unsure": self.unsure,

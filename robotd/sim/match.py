@@ -305,6 +305,7 @@ class _MatchRig:
                 self._record(t_ns, t_match)
             self._step_world(t_ns + round(PHYSICS_DT_S * 1e9))
         self.trace.ekf_stats = self.ekf.stats.as_dict()
+        self.trace.detections_s = [(t - t_start) / 1e9 for t in self.ekf.stats.kidnap_times_ns]
         self.trace.contacts = int(getattr(self.world, "contacts", 0))
         return self.trace
 

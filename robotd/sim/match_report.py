@@ -25,6 +25,7 @@ from robotd.field import CELL_M, GRID_COLS, GRID_ROWS
 
 RECOVER_ERR_M = 0.5
 RECOVER_HOLD_S = 1.0
+DETECT_WINDOW_S = 5.0
 
 
 @dataclass
@@ -47,6 +48,7 @@ class MatchTrace:
     ekf_stats: dict[str, Any] = field(default_factory=dict)
     gate_stops: int = 0
     contacts: int = 0  # physics steps our robot spent touching another robot or the edge
+    detections_s: list[float] = field(default_factory=list)  # kidnap verdicts (match time)
     gyro_bias_error_dps: float = math.nan
     wall_s: float = math.nan
 
@@ -92,7 +94,11 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
     fixes = trace.fixes
     usable = [f for f in fixes if f[1] is not None]
     rejected = sum(1 for f in usable if f[1] is False)
-    kidnaps = int(trace.ekf_stats.get("kidnaps", 0))
+    kidnaps = int(trace.ekf_stats.get("kidnaps", len(trace.detections_s)))
+    # A verdict counts as the kidnapping's if it came after the jump and before the
+    # recovery (or within DETECT_WINDOW_S when the run ended first); others are false.
+    t_true_end = trace.kidnap_t_s + (rec if rec is not None else DETECT_WINDOW_S)
+    true_hits = sum(1 for d in trace.detections_s if trace.kidnap_t_s <= d <= t_true_end + 0.1)
     infer = np.asarray(trace.infer_s) if trace.infer_s else np.asarray([math.nan])
     return {
         "seed": trace.seed,
@@ -105,7 +111,7 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "recover_s": rec,
         "kidnap_t_s": trace.kidnap_t_s,
         "kidnap_detections": kidnaps,
-        "false_reinits": max(0, kidnaps - 1) if rec is not None else kidnaps,
+        "false_reinits": max(0, kidnaps - min(true_hits, 1)),
         "vision_fixes": len(fixes),
         "vision_hz": len(fixes) / trace.duration_s,
         "vision_unusable_frac": (len(fixes) - len(usable)) / len(fixes) if fixes else math.nan,

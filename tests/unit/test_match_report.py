@@ -87,3 +87,14 @@ def test_odometer_turns_ticks_into_wheel_speeds_across_int32_wrap() -> None:
     assert mid == pytest.approx(1.005)
     k = 2 * math.pi / 2048 / 0.01
     np.testing.assert_allclose(odo.wheel_rad_s, [200 * k, 2048 * k, -2048 * k, 0.0])
+
+
+def test_detections_outside_the_kidnapping_are_false_reinitialisations() -> None:
+    tr = trace_with(lambda t: 3.0 if 10.0 <= t < 11.0 else 0.05)
+    tr.detections_s = [3.0, 10.6, 15.0]
+    tr.ekf_stats = {"kidnaps": 3}
+    res = summarize(tr)
+    assert res["kidnap_detections"] == 3
+    assert res["false_reinits"] == 2
+    tr.detections_s, tr.ekf_stats = [], {"kidnaps": 0}
+    assert summarize(tr)["false_reinits"] == 0
