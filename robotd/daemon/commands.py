@@ -72,10 +72,5 @@ class CommandHandler:
         return {"pose": {"x": x, "y": y, "theta": theta}}
 
     def _cmd_set_rate(self, hz: float) -> dict[str, Any]:
-        if hz > self.daemon.cfg.net.pose_rate_hz * 10:
-            raise CommandError(
-                f"hz = {hz:g} is more than 10x the configured [net] pose_rate_hz "
-                f"({self.daemon.cfg.net.pose_rate_hz:g} Hz)"
-            )
-        self.daemon.pose_loop.set_rate(hz)
+        self.daemon.pose_loop.set_rate(hz)  # bounds: robotd.net.schema (0.1-1000 Hz)
         return {"hz": hz}

@@ -232,3 +232,13 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     assert all(c == zero for c in cmds[cmds.index(zero) :]), cmds
     assert len(cmds) - cmds.index(zero) <= 3  # and the stop came before anything else
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) < 0.05, what="stop")
+
+
+async def test_set_rate_changes_the_pose_stream_and_health_says_so(rig: Rig) -> None:
+    assert (await rig.cmd(cmd="set_rate", hz=20))["ok"]
+    assert rig.daemon.pose_loop.period_ns == 50_000_000
+    status = await rig.cmd(cmd="status")
+    assert status["health"]["motion"]["pose_rate_hz"] == pytest.approx(20.0)
+    too_fast = await rig.cmd(cmd="set_rate", hz=5000)
+    assert too_fast["ok"] is False and "out of range" in too_fast["error"]
+    assert rig.daemon.pose_loop.period_ns == 50_000_000
