@@ -119,3 +119,16 @@ def test_robotd_sim_streams_to_robotd_echo_and_stops_on_sigterm() -> None:
     assert summary["topics"]["health"]["messages"] >= 2
     assert sim.returncode == 0, err
     assert 'msg="robotd stopped" reason=SIGTERM' in out + err
+
+
+@pytest.mark.skipif(
+    not (REPO / "models" / "robotd-cnn.onnx").is_file(),
+    reason="the shipped CNN model models/robotd-cnn.onnx is not built yet (robotd train)",
+)
+def test_run_refuses_a_model_that_does_not_match_the_config() -> None:
+    model = REPO / "models" / "robotd-cnn.onnx"
+    proc = _robotd("run", "--config", str(SYSTEMD_TOML), "--set", f"vision.model={model}",
+                   "--set", "vision.input_px=200")  # fmt: skip
+    assert proc.returncode == 78, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "vision.input_px = 200" in lines[0], proc.stderr
