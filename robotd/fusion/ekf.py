@@ -1,24 +1,29 @@
 """PoseEkf: filterpy's ExtendedKalmanFilter over odometry, gyro and vision (issue 7).
 
-State and frames are in :mod:`robotd.fusion.model`. Sources:
+State and frames are in :mod:`robotd.fusion.model` (x, y, θ, body velocity u, v, gyro
+bias, odometry scales c_v, c_w); the machinery (prediction, gating, damped updates,
+history + replay) in :mod:`robotd.fusion.engine`. Sources:
 
-- wheel odometry -> body velocities (u, v, ω) through the least-squares inverse of
-  eq. 4-5 (:meth:`PoseEkf.update_wheels`) or as field-frame velocity
-  (:meth:`PoseEkf.update_odometry`, turned into the body frame with eq. 3). The
-  position follows by integrating the body velocity; its process noise grows with the
-  distance driven (slip), which is what lets vision correct drift honestly;
-- gyro rate (reads ω + bias; the bias is a state) and, now and then, an integrated
-  gyro heading;
-- CNN position fixes with their reported covariance, floored, and inflated for the
-  errors that repeat while the robot stays in one cell (see :meth:`update_position`);
-  Mahalanobis-gated so that a wrong cell is refused;
+- gyro: the heading integrates the latest sample minus the bias (an input, not a
+  measurement); eq. 7's integrated heading only initialises the filter or re-references
+  it when the heading button changes θ_o;
+- wheel odometry -> body velocity through the least-squares inverse of eq. 4-5
+  (:meth:`PoseEkf.update_wheels`), or field-frame velocity turned into the body frame
+  with eq. 3 (:meth:`PoseEkf.update_odometry`); it measures c_v·(u, v) and, against the
+  gyro, c_w·(g − bias), which calibrates the scales and the bias; wheels that stand
+  still give zero-velocity updates. Position process noise grows with distance driven;
+- CNN fixes: the local mode of the class probabilities with its local covariance
+  (:meth:`PoseEkf.update_cnn`, :mod:`robotd.fusion.vision`) or any position with its
+  covariance (:meth:`PoseEkf.update_position`): floored, inflated per axis for errors
+  that repeat while the robot stays in one row or column, Mahalanobis-gated against
+  wrong cells, and kept off the heading (Schmidt-style damped gain);
 - marker poses (x, y, yaw) with their covariance, gated, the yaw wrapped;
-- ``set_pose``.
+- ``set_pose`` and ``set_heading``.
 
-Every input carries its capture time; late inputs are applied at that time by
-history + replay (:mod:`robotd.fusion.history`). Persistent, self-consistent vision
-disagreement re-initialises the position (:mod:`robotd.fusion.kidnap`). The class is
-synchronous and deterministic: it never reads a clock.
+Every input carries its capture time; late inputs are applied at that time by history +
+replay. Persistent, self-consistent vision disagreement re-initialises the position (a
+kidnapping) or widens it (a push), :mod:`robotd.fusion.kidnap`. Synchronous and
+deterministic: the class never reads a clock.
 """
 
 from __future__ import annotations
@@ -28,66 +33,25 @@ import math
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
-from robotd.config.schema import Config, FusionSection
+from robotd.config.schema import Config
 from robotd.fusion import model as m
-from robotd.fusion.history import Event, History, Snapshot
-from robotd.fusion.kidnap import KidnapDetector
-from robotd.fusion.types import FloatArray, FusionStats, PoseEstimate
-from robotd.fusion.vision import CellFixer
+from robotd.fusion.engine import (
+    GYRO_STALE_NS,
+    ZUPT_MAX_RATE_RAD_S,
+    ZUPT_MIN_SAMPLES,
+    ZUPT_SIGMA_M_S,
+    ZUPT_SIGMA_RAD_S,
+    EkfEngine,
+)
+from robotd.fusion.history import Event
+from robotd.fusion.types import FloatArray, PoseEstimate
 from robotd.kinematics import OmniDrive
 
 log = logging.getLogger(__name__)
 
-MAX_PREDICT_STEP_S = 0.05  # sub-step longer gaps so the mid-point heading stays accurate
-GYRO_STALE_NS = 100_000_000  # no gyro for 0.1 s: the wheels' turn rate turns the heading
-GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: not a reading
-# Odometry samples (100 Hz) with not one tick moved before the robot counts as standing:
-# the motors take ~0.1 s to spin down, and a wheel creeping under a tick per sample
-# still turns the robot slowly. The gyro must agree (well under a degree per second).
-ZUPT_MIN_SAMPLES = 10
-ZUPT_MAX_RATE_RAD_S = 0.01
-ZUPT_SIGMA_M_S = 0.005  # at rest: velocity noise (a push while the wheels stand)
-ZUPT_SIGMA_RAD_S = 0.001  # at rest: turn rate noise (0.06 deg/s; motors holding, vibration)
-THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
 
-
-class _Kf(ExtendedKalmanFilter):  # filterpy ships no type hints: a subclass of Any
-    """filterpy's EKF with our nonlinear motion model (DESIGN.md section 8)."""
-
-    def __init__(self) -> None:
-        super().__init__(dim_x=m.DIM_X, dim_z=1)
-        self.x = np.zeros(m.DIM_X)
-        self.dt = 0.0
-        self.rate = 0.0  # turn-rate input (rad/s) for the next predict
-        self.rate_is_gyro = False  # True: raw gyro, the bias state is subtracted
-
-    def predict_x(self, u: Any = 0) -> None:
-        m.propagate(self.x, self.dt, self.rate, self.rate_is_gyro, self.F)
-
-
-def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
-    """yᵀ S⁻¹ y; closed forms for 1 and 2 dimensions (the hot paths), NaN if S is singular."""
-    if y.size == 1:
-        return float(y[0] * y[0] / s[0, 0])
-    if y.size == 2:
-        a, b, c = float(s[0, 0]), float(s[0, 1]), float(s[1, 1])
-        det = a * c - b * b
-        y0, y1 = float(y[0]), float(y[1])
-        return (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det if det > 0 else math.nan
-    try:
-        return float(y @ np.linalg.solve(s, y))
-    except np.linalg.LinAlgError:
-        return math.nan
-
-
-_STAT_NAMES = {
-    "odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose", "heading": "set_heading",
-}  # fmt: skip
-
-
-class PoseEkf:
+class PoseEkf(EkfEngine):
     """Pose filter; see the module docstring. All ``t_ns`` are ``time.monotonic_ns()`` ints.
 
     Args:
@@ -96,58 +60,6 @@ class PoseEkf:
         gyro_range_dps: the gyro's full-scale range; samples at the rail are refused.
         x0, y0, theta0: initial pose (m, m, rad), uncertain by ``init_sigma_*``.
     """
-
-    def __init__(
-        self,
-        params: FusionSection,
-        drive: OmniDrive,
-        *,
-        x0: float = 3.375,
-        y0: float = 4.5,
-        theta0: float = math.pi / 2,
-        gyro_range_dps: float = 2000.0,
-    ) -> None:
-        self.params = params
-        self.drive = drive
-        self.gyro_limit_rad_s = GYRO_SATURATION * math.radians(gyro_range_dps)
-        self.stats = FusionStats()
-        self._kf = _Kf()
-        self._kf.x[:] = (x0, y0, m.wrap(theta0), 0.0, 0.0, 0.0, 1.0, 1.0)
-        sig = params.init_sigma_m
-        self._kf.P = np.diag(
-            [sig**2, sig**2, math.radians(params.init_sigma_deg) ** 2, 1.0, 1.0,
-             params.gyro_bias_sigma_rad_s**2, params.odo_scale_sigma**2,
-             params.odo_scale_sigma**2]
-        )  # fmt: skip
-        self._h_odo3 = np.zeros((3, m.DIM_X))
-        self._h_odo2 = np.zeros((2, m.DIM_X))
-        # Turn-rate inputs: latest raw gyro and latest wheel turn rate, as (t_ns, rad/s).
-        self._gyro_in: tuple[int, float] | None = None
-        self._wheel_in: tuple[int, float] | None = None
-        self._still = 0  # consecutive odometry samples without a tick
-        self._q = np.zeros((m.DIM_X, m.DIM_X))
-        self._t_ns: int | None = None
-        # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
-        # last source, and per vision source (time, distance) of its last accepted fix.
-        self._odometer = np.zeros(2)  # |Δx_f|, |Δy_f| driven, per axis
-        self._gyro_offset: float | None = None  # wrap(gyro heading − θ) at the last sample
-        self._source = "init"
-        self._vision: dict[str, tuple[int, FloatArray]] = {}
-        self._fixer = CellFixer()
-        # Cell-level fixes have errors that repeat along rows and columns; through the
-        # position-heading correlation they would steer the heading (and the gyro bias and
-        # turn scale) that the gyro knows far better. Those gain rows are damped.
-        self._vision_damp = np.ones(m.DIM_X)
-        self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
-        self._history = History(int(params.history_s * 1e9), self._snapshot(0))
-        self._kidnap = KidnapDetector(
-            window_s=params.kidnap_window_s,
-            min_rejects=params.kidnap_min_rejects,
-            reject_frac=params.kidnap_reject_frac,
-            spread_m=params.kidnap_spread_m,
-            min_offset_m=params.push_min_offset_m,
-            shift_m=params.kidnap_shift_m,
-        )
 
     @classmethod
     def from_config(cls, cfg: Config) -> PoseEkf:
@@ -256,11 +168,6 @@ class PoseEkf:
 
     # ---------------------------------------------------------------- outputs
 
-    @property
-    def t_ns(self) -> int | None:
-        """Time of the live state (None before the first input)."""
-        return self._t_ns
-
     def estimate(self, t_ns: int | None = None) -> PoseEstimate:
         """The pose at ``t_ns`` (default: the live state's time), without changing the filter."""
         live = self._t_ns if self._t_ns is not None else 0
@@ -285,174 +192,7 @@ class PoseEkf:
             omega=om, cov3=p[:3, :3].copy(), source=self._source, gyro_bias=float(x[m.BIAS]),
         )  # fmt: skip
 
-    @property
-    def state(self) -> FloatArray:
-        """A copy of the full state vector (see :mod:`robotd.fusion.model`)."""
-        return np.array(self._kf.x, dtype=np.float64)
-
-    @property
-    def covariance(self) -> FloatArray:
-        """A copy of the full 7x7 covariance."""
-        return np.array(self._kf.P, dtype=np.float64)
-
-    # ---------------------------------------------------------------- machinery
-
-    def _snapshot(self, t_ns: int) -> Snapshot:
-        aux = (
-            self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()),
-            self._gyro_in, self._wheel_in, self._still,
-        )  # fmt: skip
-        return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
-
-    def _restore(self, snap: Snapshot) -> None:
-        self._kf.x = snap.x.copy()
-        self._kf.P = snap.p.copy()
-        self._t_ns = snap.t_ns
-        odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still = (
-            snap.aux
-        )
-        self._odometer = odo.copy()
-        self._vision = dict(vis)
-
-    def _add(self, kind: str, t_ns: int, data: tuple[Any, ...]) -> bool:
-        t_ns = int(t_ns)
-        hist = self._history
-        if self._t_ns is None:
-            self._t_ns = t_ns
-            hist.base = self._snapshot(t_ns)
-        if hist.too_old(t_ns):
-            self.stats.too_old += 1
-            return False
-        event = Event(t_ns, hist.next_seq(), kind, data)
-        i = hist.insert(event)
-        last = len(hist) - 1
-        if i < last or t_ns < self._t_ns:
-            self._restore(hist.snapshot_before(i))
-        if i < last:
-            self.stats.replays += 1
-            self.stats.replayed_events += last - i
-        for j in range(i, last + 1):
-            self._apply(hist.events[j], first=j == i)
-            hist.record(self._snapshot(hist.events[j].t_ns))
-        hist.prune()
-        return event.accepted
-
-    def _process_noise(self, x: FloatArray, dt: float) -> FloatArray:
-        p = self.params
-        q = self._q
-        travelled = math.hypot(x[m.U], x[m.V]) * dt
-        q[m.X, m.X] = q[m.Y, m.Y] = (
-            p.drift_floor_m_per_sqrt_s**2 * dt + p.drift_sigma_m_per_sqrt_m**2 * travelled
-        )
-        # Gyro white noise integrated over the step, as noise on the heading input.
-        q[m.TH, m.TH] = THETA_NOISE_RAD2_PER_S * dt + (p.gyro_sigma_rad_s * dt) ** 2
-        q[m.U, m.U] = q[m.V, m.V] = p.accel_sigma_m_s2**2 * dt
-        q[m.BIAS, m.BIAS] = p.gyro_bias_walk_rad_s_per_sqrt_s**2 * dt
-        q[m.CV, m.CV] = q[m.CW, m.CW] = p.odo_scale_walk_per_sqrt_s**2 * dt
-        return q
-
-    def _gyro_segment_rate(self, ev: Event) -> float | None:
-        """For a gyro sample, the mean raw rate over the segment since the last event.
-
-        Samples are instants; holding each one until the next lags the heading by half a
-        sample period while turning harder. The segment (a, t_k+1] ending at the new
-        sample gets the mean of the straight line between the two samples instead.
-        """
-        prev = self._gyro_in
-        if ev.kind != "gyro" or prev is None or self._t_ns is None:
-            return None
-        rate = ev.data[0]
-        span = ev.t_ns - prev[0]
-        if not (math.isfinite(rate) and abs(rate) < self.gyro_limit_rad_s) or not (
-            0 < span <= GYRO_STALE_NS
-        ):
-            return None
-        a = max(self._t_ns, prev[0])
-        f = ((a - prev[0]) + span) / (2.0 * span)
-        return prev[1] + (rate - prev[1]) * f
-
-    def _predict(self, t_ns: int, gyro_rate: float | None = None) -> None:
-        """Advance to ``t_ns``; ``gyro_rate`` overrides the held raw-gyro input if given."""
-        assert self._t_ns is not None
-        remaining = (t_ns - self._t_ns) / 1e9
-        kf = self._kf
-        if gyro_rate is not None:
-            kf.rate, kf.rate_is_gyro = gyro_rate, True
-        else:
-            kf.rate, kf.rate_is_gyro = self._rate_input(
-                self._t_ns, self._gyro_in, self._wheel_in, kf.x
-            )
-        while remaining > 0.0:
-            dt = min(remaining, MAX_PREDICT_STEP_S)
-            vx, vy = m.field_velocity(kf.x)
-            self._odometer += (abs(vx) * dt, abs(vy) * dt)
-            kf.Q = self._process_noise(kf.x, dt)
-            kf.dt = dt
-            kf.predict()
-            remaining -= dt
-        if t_ns > self._t_ns:
-            self._t_ns = t_ns
-
-    @staticmethod
-    def _rate_input(
-        t_ns: int, gyro_in: tuple[int, float] | None, wheel_in: tuple[int, float] | None,
-        x: FloatArray,
-    ) -> tuple[float, bool]:  # fmt: skip
-        """The turn-rate input at ``t_ns``: (raw gyro, True) if fresh, else (wheels / c_w, False)."""
-        if gyro_in is not None and t_ns - gyro_in[0] <= GYRO_STALE_NS:
-            return gyro_in[1], True
-        if wheel_in is not None:
-            return wheel_in[1] / max(float(x[m.CW]), 0.5), False
-        return 0.0, False
-
-    def _update(
-        self, h: FloatArray, hx: FloatArray, z: FloatArray, r: FloatArray, residual: Any,
-        gate: float | None, r_gate: FloatArray | None = None, damp: FloatArray | None = None,
-    ) -> tuple[bool, FloatArray]:  # fmt: skip
-        """Gate on ``r_gate`` (default ``r``), then update with ``r``; returns (accepted, y).
-
-        ``h`` is the measurement Jacobian at the current state and ``hx`` the predicted
-        measurement (filterpy calls them back through the two lambdas). ``damp``: per-state
-        factors on the Kalman gain (see :meth:`_damped_update`).
-        """
-        kf = self._kf
-        y = residual(z, hx)
-        if gate is not None:
-            s = h @ kf.P @ h.T + (r if r_gate is None else r_gate)
-            d2 = _mahalanobis2(y, s)
-            if not d2 <= gate:  # also refuses NaN
-                return False, y
-        if damp is None:
-            kf.update(z, lambda _x: h, lambda _x: hx, R=r, residual=residual)
-        else:
-            self._damped_update(h, y, r, damp)
-        kf.x[m.TH] = m.wrap(kf.x[m.TH])
-        kf.P = 0.5 * (kf.P + kf.P.T)
-        return True, y
-
-    def _damped_update(self, h: FloatArray, y: FloatArray, r: FloatArray, damp: FloatArray) -> None:
-        """A Kalman update whose gain rows are scaled by ``damp`` (0: the state is only
-        *considered*, as in a Schmidt-Kalman filter, 1: a full update).
-
-        The Joseph form keeps P right for any gain, so the damped states keep their
-        (honest) uncertainty instead of being shrunk by an update they did not take.
-        """
-        kf = self._kf
-        pht = kf.P @ h.T
-        s = h @ pht + r
-        k = pht @ np.linalg.inv(s) * damp[:, None]
-        kf.x = kf.x + k @ y
-        i_kh = np.eye(m.DIM_X) - k @ h
-        kf.P = i_kh @ kf.P @ i_kh.T + k @ r @ k.T
-        kf.K, kf.S, kf.y = k, s, y
-
-    def _apply(self, ev: Event, *, first: bool) -> None:
-        self._predict(ev.t_ns, self._gyro_segment_rate(ev))
-        handler = getattr(self, "_apply_" + ev.kind)
-        accepted = handler(ev, first)
-        if first:
-            ev.accepted = accepted
-            self.stats.count(_STAT_NAMES.get(ev.kind) or ev.data[2], accepted)
+    # ---------------------------------------------------------------- handlers
 
     def _apply_odo_f(self, ev: Event, first: bool) -> bool:
         vx_f, vy_f, om = ev.data
