@@ -28,7 +28,7 @@ run: $(VENV)/.stamp-run
 
 test: $(VENV)/.stamp-test
 	scripts/install-system-deps.sh
-	$(BIN)/ruff check robotd firmware_iface tests benchmarks
+	$(BIN)/ruff check .
 	$(BIN)/mypy
 	scripts/run-tests.sh $(BIN)/python $(ARGS)
 
