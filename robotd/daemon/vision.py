@@ -62,6 +62,15 @@ def model_problem(cfg: Config) -> str | None:
     return None
 
 
+def _timed_infer(
+    localizer: CnnLocalizer, image: np.ndarray, theta_f: float
+) -> tuple[CnnResult, float]:
+    """``localizer.infer`` and the CPU seconds this (executor) thread spent in it."""
+    c0 = time.thread_time()
+    result = localizer.infer(image, theta_f)
+    return result, time.thread_time() - c0
+
+
 def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
     """The configured frame source; the simulated robot's camera in ``robotd sim``."""
     if daemon.sim is not None:
@@ -189,8 +198,8 @@ class VisionTask:
         theta_f = d.ekf.estimate(frame.t_ns).theta
         start_ns = time.monotonic_ns()
         loop = asyncio.get_running_loop()
-        result: CnnResult = await loop.run_in_executor(
-            self._executor, self.localizer.infer, frame.image, theta_f
+        result, infer_cpu_s = await loop.run_in_executor(
+            self._executor, _timed_infer, self.localizer, frame.image, theta_f
         )
         done_ns = time.monotonic_ns()
         self.results += 1
@@ -198,7 +207,9 @@ class VisionTask:
         comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)
         comp.latency_ms("infer", (done_ns - start_ns) / 1e6)
         comp.latency_ms("onnx", result.infer_s * 1e3)
-        self.onnx_s_total += result.infer_s
+        # CPU inside onnxruntime (one intra-op thread: the executor's): at most its wall
+        # time and at most the executor thread's CPU for the whole call.
+        self.onnx_s_total += min(result.infer_s, infer_cpu_s)
         accepted = False
         if result.usable:
             d.feed.flush(until_ns=frame.t_ns)  # the fix lands in time order, no replay
