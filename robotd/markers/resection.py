@@ -14,10 +14,11 @@ The surveyor's problem (three-point resection) with a 360-degree camera, in thre
    squares on every corner of every inlier marker: the residual is the difference of unit
    direction vectors, projected on the tangent plane of the measured bearing (radians,
    smooth everywhere: azimuth never wraps, so there is no 358-degree failure at the seam).
-   ``scipy.optimize.least_squares`` (trust-region, soft-L1 loss) is the default; the
-   report's BFGS and L-BFGS-B are available on the same cost.
-3. **Verification.** A marker whose corners still miss by more than the gate is rejected
-   and the pose re-solved; too few markers left is a failure with its reason, never a guess.
+   ``scipy.optimize.least_squares`` (Levenberg-Marquardt) is the default; the report's
+   BFGS and L-BFGS-B minimise the same sum of squares.
+3. **Verification.** While the worst marker's corners miss by more than the gate it is
+   rejected and the pose re-solved (one at a time); too few markers left is a failure with
+   its reason, never a guess.
    The covariance is ``σ² (JᵀJ)⁻¹`` at the solution with σ the larger of the nominal
    bearing noise and the residuals' own.
 """
@@ -42,7 +43,6 @@ __all__ = ["SOLVERS", "Pose6", "Resection", "solve"]
 SOLVERS = ("lsq", "bfgs", "lbfgsb")
 HYPOTHESIS_GATE_RAD = math.radians(3.0)  # level-camera hypotheses ignore roll/pitch
 MAX_TRIPLES = 120  # all triples of up to 10 markers; a random subset beyond
-MAX_REJECT_ROUNDS = 3
 POSITION_SANITY_MARGIN_M = 0.5  # a solution this far outside the room box is not believed
 
 
@@ -133,36 +133,28 @@ def _centre_errors(
     return out
 
 
-def _refine(
-    problem: CornerResiduals, p0: FloatArray, method: str, f_scale: float
-) -> tuple[FloatArray, int]:
+def _refine(problem: CornerResiduals, p0: FloatArray, method: str) -> tuple[FloatArray, int]:
+    """Least squares of the corner residuals from ``p0``: (pose vector, evaluations)."""
     if method == "lsq":
-        res = least_squares(
-            problem.residuals,
-            p0,
-            jac=problem.jacobian,
-            method="trf",
-            loss="soft_l1",
-            f_scale=f_scale,
-            x_scale="jac",
-            max_nfev=100,
-        )
+        # Levenberg-Marquardt (MINPACK): 4 evaluations from a hypothesis or a prior, about
+        # a fifth of the trust-region solver's time with a robust loss (measured).
+        res = least_squares(problem.residuals, p0, jac=problem.jacobian, method="lm", x_scale="jac")
         return np.asarray(res.x), int(res.nfev)
 
     def cost(p: FloatArray) -> float:
-        z = (problem.residuals(p) / f_scale) ** 2
-        return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))  # the soft-L1 loss of lsq
+        r = problem.residuals(p)
+        return float(r @ r)
 
     def grad(p: FloatArray) -> FloatArray:
-        r = problem.residuals(p)
-        w = 2.0 / np.sqrt(1.0 + (r / f_scale) ** 2) / f_scale**2
-        return np.asarray(problem.jacobian(p).T @ (w * r))
+        return np.asarray(2.0 * problem.jacobian(p).T @ problem.residuals(p))
 
+    # The report's optimisers on the same cost; residuals are ~1e-4 rad, so the scipy
+    # defaults would stop at once: tolerances are set for costs of ~1e-7.
     scipy_method = {"bfgs": "BFGS", "lbfgsb": "L-BFGS-B"}[method]
     opts = (
-        {"gtol": 1e-9, "maxiter": 500}
+        {"gtol": 1e-12, "maxiter": 500}
         if method == "bfgs"
-        else {"ftol": 1e-15, "gtol": 1e-10, "maxiter": 500}
+        else {"ftol": 1e-16, "gtol": 1e-12, "maxiter": 500}
     )
     res = minimize(cost, p0, jac=grad, method=scipy_method, options=opts)
     return np.asarray(res.x), int(res.nfev)
@@ -217,22 +209,28 @@ def solve(
     k_best = int(np.argmax(score))
     best = hyps[k_best]
     inliers = [ob for ob, ok in zip(obs, inl[k_best], strict=True) if ok]
-    f_scale = 3.0 * bearing_sigma_rad
     p = best.copy()
     nfev = 0
-    for _ in range(MAX_REJECT_ROUNDS + 1):
+    # Refine, then drop the worst marker while it misses by more than the gate (one at a
+    # time: a bad marker drags the others a little), then re-admit markers the level
+    # hypothesis misjudged (a tilted camera) once the pose explains them.
+    for _ in range(len(obs) + 2):
         if len({ob.id for ob in inliers}) < min_markers:
             break
-        problem = CornerResiduals(inliers, marker_map)
-        p, n = _refine(problem, p, method, f_scale)
+        p, n = _refine(CornerResiduals(inliers, marker_map), p, method)
         nfev += n
-        # Re-admit markers the level hypothesis misjudged (a tilted camera), drop bad ones.
-        everyone = CornerResiduals(obs, marker_map)
-        rms = everyone.per_marker_rms(p)
-        keep = [ob for ob, e in zip(obs, rms, strict=True) if e <= outlier_gate_rad]
-        if {id(o) for o in keep} == {id(o) for o in inliers}:
+        rms = CornerResiduals(obs, marker_map).per_marker_rms(p)
+        member = np.array([any(ob is o for o in inliers) for ob in obs])
+        worst = int(np.argmax(np.where(member, rms, -1.0)))
+        if rms[worst] > outlier_gate_rad:
+            inliers = [ob for ob in inliers if ob is not obs[worst]]
+            continue
+        extra = [
+            ob for ob, e, m in zip(obs, rms, member, strict=True) if not m and e <= outlier_gate_rad
+        ]
+        if not extra:
             break
-        inliers = keep
+        inliers += extra
     used = sorted({ob.id for ob in inliers})
     rejected = sorted({ob.id for ob in obs} - set(used))
     if len(used) < min_markers:
