@@ -19,7 +19,8 @@ WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
 
 The stage's timing is the run itself (one call). The other stages time one control tick,
 one pose publication and one health message on a daemon that is not running.
-Run them with ``robotd bench --area daemon`` or ``python -m robotd.bench.daemon``.
+Run them with ``robotd bench --area daemon`` or ``python -m robotd.bench.daemon [--json]
+[--rt [PRIORITY]]``; ``--rt`` runs the daemon under SCHED_FIFO as the systemd unit does.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from robotd.daemon.health import LatencyStats
 
 WARMUP_S: Final = 4.0  # calibration, model load, the first frames
 RUN_S: Final = 12.0
+UNIT_RT_PRIORITY: Final = 10  # systemd/robotd.service CPUSchedulingPriority=
 KEEP_ALL: Final = 1_000_000  # latency windows large enough to keep every sample
 # Left out of the daemon's CPU: the camera's grab thread only waits for the simulator
 # process's render here (a real V4L2 grab would decode MJPG in it: see the report).
@@ -83,11 +85,25 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-async def _realtime_run(cfg: Config, warmup_s: float, run_s: float) -> dict[str, Any]:
+def _set_fifo(priority: int) -> str:
+    """SCHED_FIFO for the calling thread (and the threads it starts), as the unit's
+    CPUSchedulingPolicy=fifo gives the daemon; the policy in force, for the report."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, AttributeError, OSError) as err:
+        return f"normal (SCHED_FIFO refused: {err})"
+    return f"SCHED_FIFO {priority}"
+
+
+async def _realtime_run(
+    cfg: Config, warmup_s: float, run_s: float, rt_priority: int | None = None
+) -> dict[str, Any]:
     from robotd.daemon.service import Daemon
     from robotd.daemon.simproc import SimRobotProcess
 
     sim = SimRobotProcess(cfg)
+    await sim.start()  # the simulator process keeps the normal policy: it is "the hardware"
+    policy = "normal" if rt_priority is None else _set_fifo(rt_priority)
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim)
     task = asyncio.create_task(daemon.run(signals=False))
     await asyncio.wait_for(daemon.ready.wait(), 30.0)
@@ -121,6 +137,8 @@ async def _realtime_run(cfg: Config, warmup_s: float, run_s: float) -> dict[str,
         "daemon_cpu_pct": 100.0 * (cpu_s - onnx_s) / elapsed,
         "daemon_cpu_with_inference_pct": 100.0 * cpu_s / elapsed,
         "rss_mb": _rss_mb(),
+        "scheduling": policy,
+        "load_1min": os.getloadavg()[0],
         "vision_state": vision.state,
         "vision_reason": vision.reason,
         "ekf_replays": daemon.ekf.stats.replays,
@@ -147,10 +165,18 @@ async def _realtime_run(cfg: Config, warmup_s: float, run_s: float) -> dict[str,
 
 
 def realtime_metrics(
-    cfg: Config | None = None, *, warmup_s: float = WARMUP_S, run_s: float = RUN_S
+    cfg: Config | None = None,
+    *,
+    warmup_s: float = WARMUP_S,
+    run_s: float = RUN_S,
+    rt_priority: int | None = None,
 ) -> dict[str, Any]:
-    """Run the daemon against the simulated robot in real time; the metrics above."""
-    return asyncio.run(_realtime_run(cfg or bench_config(), warmup_s, run_s))
+    """Run the daemon against the simulated robot in real time; the metrics above.
+
+    ``rt_priority``: run the daemon (not the simulator) under SCHED_FIFO at this priority,
+    as systemd/robotd.service does (needs root or CAP_SYS_NICE).
+    """
+    return asyncio.run(_realtime_run(cfg or bench_config(), warmup_s, run_s, rt_priority))
 
 
 def _realtime_stage() -> Stage:
@@ -215,13 +241,20 @@ def main() -> int:
     """``python -m robotd.bench.daemon [--json]``: the real-time metrics against the targets."""
     from robotd.commands.common import print_json_line, print_table
 
-    metrics = realtime_metrics()
+    rt = None
+    if "--rt" in sys.argv:  # --rt [PRIORITY]: the unit's scheduling
+        i = sys.argv.index("--rt")
+        nxt = sys.argv[i + 1] if i + 1 < len(sys.argv) else ""
+        rt = int(nxt) if nxt.isdigit() else UNIT_RT_PRIORITY
+    metrics = realtime_metrics(rt_priority=rt)
     rows = []
     for key, (op, target) in TARGETS.items():
         value = metrics.get(key)
         ok = None if value is None else (value <= target if op == "<=" else value >= target)
         rows.append([key, value, f"{op} {target:g}", {None: "n/a", True: "ok", False: "MISS"}[ok]])
-    print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}")
+    print(
+        f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}; {metrics['scheduling']}"
+    )
     print_table(["metric", "value", "target", ""], rows)
     if "--json" in sys.argv:
         print_json_line(metrics)

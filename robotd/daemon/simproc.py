@@ -146,7 +146,9 @@ class SimRobotProcess:
         return x, y, th
 
     async def start(self) -> None:
-        """Start the child and wait until its MCU pty exists."""
+        """Start the child and wait until its MCU pty exists (idempotent)."""
+        if self._proc.pid is not None:
+            return
         self._proc.start()
         for end in self._child_ends:
             end.close()

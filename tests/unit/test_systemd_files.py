@@ -48,6 +48,13 @@ def test_unit_is_notify_with_watchdog_and_restart() -> None:
     assert " run --config " in start
 
 
+def test_unit_gives_the_control_loop_real_time_scheduling() -> None:
+    assert _values("Service", "CPUSchedulingPolicy") == ["fifo"]
+    (prio,) = _values("Service", "CPUSchedulingPriority")
+    assert 1 <= int(prio) < 50  # below the kernel's threaded IRQs
+    assert _values("Service", "RestrictRealtime") != ["yes"]  # would forbid the policy
+
+
 def test_unit_runs_as_a_dedicated_user_with_device_groups() -> None:
     assert _values("Service", "User") == ["robotd"]
     groups = _values("Service", "SupplementaryGroups")[0].split()
