@@ -41,6 +41,7 @@ from robotd.markers.model import CornerResiduals, Pose6
 __all__ = ["SOLVERS", "Pose6", "Resection", "solve"]
 
 SOLVERS = ("lsq", "bfgs", "lbfgsb")
+MRAD = 1000.0  # rad -> mrad for the scalar cost of BFGS / L-BFGS-B
 HYPOTHESIS_GATE_RAD = math.radians(3.0)  # level-camera hypotheses ignore roll/pitch
 MAX_TRIPLES = 120  # all triples of up to 10 markers; a random subset beyond
 POSITION_SANITY_MARGIN_M = 0.5  # a solution this far outside the room box is not believed
@@ -142,20 +143,18 @@ def _refine(problem: CornerResiduals, p0: FloatArray, method: str) -> tuple[Floa
         return np.asarray(res.x), int(res.nfev)
 
     def cost(p: FloatArray) -> float:
-        r = problem.residuals(p)
+        r = problem.residuals(p) * MRAD
         return float(r @ r)
 
     def grad(p: FloatArray) -> FloatArray:
-        return np.asarray(2.0 * problem.jacobian(p).T @ problem.residuals(p))
+        return np.asarray(2.0 * MRAD**2 * problem.jacobian(p).T @ problem.residuals(p))
 
-    # The report's optimisers on the same cost; residuals are ~1e-4 rad, so the scipy
-    # defaults would stop at once: tolerances are set for costs of ~1e-7.
+    # The report's optimisers on the same sum of squares, in mrad² so that the cost is of
+    # order one per corner and scipy's tolerances mean what they say.
     scipy_method = {"bfgs": "BFGS", "lbfgsb": "L-BFGS-B"}[method]
-    opts = (
-        {"gtol": 1e-12, "maxiter": 500}
-        if method == "bfgs"
-        else {"ftol": 1e-16, "gtol": 1e-12, "maxiter": 500}
-    )
+    opts = {"gtol": 1e-8, "maxiter": 500}
+    if method == "lbfgsb":
+        opts["ftol"] = 1e-14
     res = minimize(cost, p0, jac=grad, method=scipy_method, options=opts)
     return np.asarray(res.x), int(res.nfev)
 
