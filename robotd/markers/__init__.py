@@ -2,7 +2,9 @@
 
 ``map`` (the installer's marker-map file), ``geometry`` (frames, bearings, projections),
 ``detect`` (ArUco on perspective re-projections of the equirectangular image),
-``resection`` (pose from bearings: RANSAC + least squares, covariance), ``localizer``
+``refine`` (corners from the marker's edges, fitted on the sphere), ``model`` (pose and
+the corner-bearing residuals), ``resection`` (pose from bearings: RANSAC + least squares,
+covariance), ``localizer``
 (the daemon-facing :class:`~robotd.markers.localizer.MarkerLocalizer`), ``routes`` (the
 report's four test routes) and ``evaluate`` (``robotd markers-eval``).
 """

@@ -1,13 +1,15 @@
 """A 360-degree equirectangular camera in a box room with ArUco markers on its walls.
 
 The report's simulated world (seeds/001, Webots): a room (10 x 10 m), markers of known
-position on the walls, a spherical camera on the vehicle. This renderer ray-casts every
-pixel of the equirectangular image (conventions in :mod:`robotd.markers.geometry`) against
-the room's six faces in one vectorised pass, samples a procedural texture atlas with
-``cv2.remap``, then draws each marker (OpenCV's own ``generateImageMarker`` codes with a
-white quiet zone) only inside its small angular bounding box, pre-filtered to its projected
-size (so far markers are not aliased), and optional clutter: vertical pillars that hide what
-is behind them. Lighting, blur and sensor noise are randomised per frame from a seeded RNG.
+position on the walls, a spherical camera on the vehicle. This renderer ray-casts the
+equirectangular image (conventions in :mod:`robotd.markers.geometry`) against the room's
+six faces in one vectorised pass (at half resolution: the surfaces carry only smooth
+texture), samples a procedural texture atlas with ``cv2.remap``, then draws at full
+resolution each marker (OpenCV's own ``generateImageMarker`` codes with a white quiet
+zone, from the marker map) only inside its small angular bounding box, pre-filtered to its
+projected size (so far markers are not aliased), and optional clutter: vertical pillars
+that hide what is behind them. Gain, white balance and blur are randomised per frame from a
+seeded RNG; sensor noise is read from a seeded bank at a random offset.
 
 What it does not simulate: lens stitching seams of a real dual-fisheye camera, motion
 blur, rolling shutter, exposure changes across the sphere, shadows, reflections.
