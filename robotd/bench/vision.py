@@ -166,15 +166,15 @@ def stages() -> list[Stage]:
         Stage(
             "vision.cnn360.fp32",
             _cnn360(paper360_fp32),
-            n=300,
-            warmup=10,
+            n=100,  # 40-90 ms a call on the loaded 2-core machine: keeps `robotd bench` < 5 min
+            warmup=5,
             extra=lambda: {"threads": 2, "weights": "untrained", "input_px": PAPER_PX},
         ),
         Stage(
             "vision.cnn360.int8",
             _cnn360(paper360_int8),
-            n=300,
-            warmup=10,
+            n=100,
+            warmup=5,
             extra=lambda: {"threads": 2, "weights": "untrained", "quant": "static QOperator"},
         ),
     ]
