@@ -109,9 +109,15 @@ def _with_extra(timing: Timing, stage: Stage) -> Timing:
     return timing
 
 
-def measure(stage: Stage) -> Timing:
-    """Time ``stage`` ``n`` times after ``warmup`` untimed calls."""
+def measure(stage: Stage, keep: list[Any] | None = None) -> Timing:
+    """Time ``stage`` ``n`` times after ``warmup`` untimed calls.
+
+    ``keep``: the timed callable is appended to it, so that whatever it holds outlives
+    the measurement (see ``robotd.bench.runner.KEEP_ALIVE``).
+    """
     fn = stage.setup()
+    if keep is not None:
+        keep.append(fn)
     for _ in range(stage.warmup):
         fn()
     samples = np.empty(stage.n, dtype=np.int64)

@@ -21,8 +21,11 @@ SHIPPED_T1: Final = "cnn.ort.shipped.all.t1"
 PAPER_T1: Final = "cnn.ort.paper360.all.t1"
 PAPER_T2: Final = "cnn.ort.paper360.all.t2"
 E2E: Final = "daemon.frame_to_pose"
-# Marker stages, best first: whichever the markers area provides.
-MARKER_STAGES: Final = ("markers.locate_tracked", "markers.locate", "markers.locate_search")
+# robotd.bench.markers: steady state (tracking with a prior) and a cold ring search
+MARKER_STAGES: Final = {
+    "marker_solutions_per_s_over_report": "markers.locate.track",
+    "marker_search_solutions_per_s_over_report": "markers.locate.search",
+}
 
 
 def gflops(t: Timing, field: str = "p50_ms") -> float | None:
@@ -73,6 +76,13 @@ def compute_ratios(
             stages[E2E].p50_ms / float(rt.extra["onnx_ms_p50"]),
             "frame->pose p50 / onnxruntime p50, both inside the same real-time daemon run",
         )
+    if rt is not None and rt.extra.get("onnx_ms_p50") and "daemon.received_to_pose" in stages:
+        put(
+            "daemon_share_over_cnn_in_daemon",
+            stages["daemon.received_to_pose"].p50_ms / float(rt.extra["onnx_ms_p50"]),
+            "frame received by the daemon -> pose p50 / onnxruntime p50, same real-time run "
+            "(leaves out the simulated camera's render)",
+        )
     ratio(
         "shipped_over_paper360",
         SHIPPED_T1,
@@ -83,14 +93,13 @@ def compute_ratios(
         fa, fb = stages[SHIPPED_T1].extra.get("flop"), stages[PAPER_T1].extra.get("flop")
         if fa and fb:
             put("shipped_over_paper360_flop", fa / fb, "FLOP of the shipped model / paper's")
-    for m in MARKER_STAGES:
+    for name, m in MARKER_STAGES.items():
         if m in stages:
             put(
-                "marker_solutions_per_s_over_report",
+                name,
                 stages[m].per_s / REPORT_MARKER_SOLUTIONS_PER_S,
-                f"{m} solutions per second / the report's 3 per second",
+                f"{m} solutions per second (at p50) / the report's 3 per second",
             )
-            break
     pk = peaks(stages)
     for name, t in (("shipped", SHIPPED_T1), ("paper360", PAPER_T1)):
         g = gflops(stages[t]) if t in stages else None

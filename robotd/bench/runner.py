@@ -46,7 +46,24 @@ LIBRARIES = (
 
 # The daemon's real-time run reports its latencies as extras of one long call; these
 # become stages of their own: (new stage, source stage, extra prefix, count key).
-DERIVED = (("daemon.frame_to_pose", "daemon.realtime", "frame_to_pose", "cnn_results"),)
+# frame_to_pose runs from the frame's capture stamp; in the simulation that stamp is taken
+# before the omni render (the stand-in for exposure), so capture_to_daemon holds the
+# render time and received_to_pose is the daemon's own share.
+DERIVED = (
+    ("daemon.frame_to_pose", "daemon.realtime", "frame_to_pose", "cnn_results"),
+    ("daemon.capture_to_daemon", "daemon.realtime", "capture_to_daemon", "cnn_results"),
+    ("daemon.received_to_pose", "daemon.realtime", "received_to_pose", "cnn_results"),
+)
+
+
+# Stages whose callables are kept until the process exits instead of being freed after
+# their measurement. daemon.pose_publish leaves a ZeroMQ context with an open socket in
+# a reference cycle; when the garbage collector frees that cycle it clears the context's
+# weak references to its sockets first, so Context.__del__ -> destroy() closes nothing
+# and term() waits forever (seen: `robotd bench` hung before its JSON line). At exit
+# pyzmq skips that term(). Remove once the stage closes what it opens.
+KEEP_ALIVE = ("daemon.",)
+_KEPT: list[Any] = []
 
 
 def cpu_model() -> str:
@@ -153,8 +170,9 @@ def _returning(fn: Callable[[], Any]) -> Callable[[], Callable[[], Any]]:
 
 
 def _run_batch(batch: list[Stage], results: dict[str, Timing], problems: dict[str, str]) -> None:
+    keep = _KEPT if batch[0].name.startswith(KEEP_ALIVE) else None
     if len(batch) == 1:
-        results[batch[0].name] = measure(batch[0])
+        results[batch[0].name] = measure(batch[0], keep)
         return
     ok: list[Stage] = []
     for s in batch:  # set up each member alone: one that cannot start leaves the others
@@ -164,6 +182,8 @@ def _run_batch(batch: list[Stage], results: dict[str, Timing], problems: dict[st
             problems[s.name] = f"failed: {err!r}"
             traceback.print_exc(file=sys.stderr)
             continue
+        if keep is not None:
+            keep.append(fn)
         ok.append(dataclasses.replace(s, setup=_returning(fn)))
     for t in measure_interleaved(ok):
         results[t.name] = t

@@ -161,7 +161,7 @@ def test_issue_ratios_from_synthetic_stages() -> None:
         "cnn.ort.shipped.all.t1": _timing("cnn.ort.shipped.all.t1", 1.0, flop=100e6),
         "cnn.ort.paper360.all.t1": _timing("cnn.ort.paper360.all.t1", 20.0, flop=1600e6),
         "cnn.ort.paper360.all.t2": _timing("cnn.ort.paper360.all.t2", 16.0, flop=1600e6),
-        "markers.locate": Timing("markers.locate", 5, 20.0, 30.0, 20.0, 50.0),
+        "markers.locate.track": Timing("markers.locate.track", 5, 20.0, 30.0, 20.0, 50.0),
         # peak: flop / min_ms; min_ms = p50 / 2 in _timing
         "peak.sgemm_ort_t1": _timing("peak.sgemm_ort_t1", 4.0, flop=400e6),  # 200 GFLOP/s
         "peak.sgemm_ort_t2": _timing("peak.sgemm_ort_t2", 2.0, flop=400e6),  # 400 GFLOP/s
