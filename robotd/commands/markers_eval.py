@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 from typing import Any
 
@@ -108,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
         results[name]["solver"] = m.solver
         results[name]["tracking"] = m.tracking
         results[name]["size"] = [m.equirect_width, m.equirect_height]
+        # wall-time rates are shared with whatever else runs: say how busy the machine was
+        results[name]["load_avg_1min"] = os.getloadavg()[0]
+        results[name]["cpu_count"] = os.cpu_count()
         results[name]["options"] = {
             "dt_s": args.dt,
             "clutter": args.clutter,
@@ -154,6 +158,11 @@ def run(args: argparse.Namespace) -> int:
             "cold/s",
         ],
         rows,
+    )
+    load = os.getloadavg()[0]
+    print(
+        f"load average {load:.1f} on {os.cpu_count()} cores (sol/s is wall time, shared; "
+        "sol/cpu_s is per CPU-second of this process)"
     )
     print(
         "rmse_cm* is the report's 'Total RMSE' (per-axis RMS averaged); rmse3d_cm is the "
