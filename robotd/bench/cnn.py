@@ -11,9 +11,12 @@ variant to run:
   copy ``CnnLocalizer.run_prepared`` makes.
 * ``cnn.ort.<model>.<setting>``: one inference (batch 1) of the shipped model and of the
   paper's architecture at 360x360 (untrained weights: the time does not depend on them)
-  under graph optimisation off / basic / all, 1 or 2 intra-op threads, with or without
-  thread-pool spinning, sequential or parallel execution. Each model's settings are one
-  interleaved group, so they see the same load. ``all.t1`` is what the daemon runs.
+  under graph optimisation off / basic / all, 1 or 2 intra-op threads, sequential or
+  parallel execution (spinning off). Each model's settings are one interleaved group, so
+  they see the same load. ``all.t1`` is what the daemon runs.
+* ``cnn.ort.shipped.all.t2[.spin].gap``: 2 threads without and with thread-pool
+  spinning, each call followed by an idle gap like the daemon's between frames (the wall
+  time includes the gap; compare ``cpu_ms``: a spinning pool burns CPU after the call).
 * ``cnn.variant.<v>``: int8 (static QOperator and QDQ, dynamic) and fp16 variants of the
   shipped model at ``all.t1``, interleaved with the float32 original
   (``cnn.variant.fp32``): the shipped variant from models/ where there is one, else one
@@ -27,6 +30,7 @@ Every inference stage's extras carry its settings and ``flop`` (from the ONNX gr
 from __future__ import annotations
 
 import hashlib
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -43,6 +47,8 @@ SHIPPED: Final = "models/robotd-cnn.onnx"
 MODELS_DIR: Final = "models"
 PAPER_PX: Final = 360
 SHIPPED_N: Final = 300
+GAP_N: Final = 100
+FRAME_GAP_S: Final = 0.03  # a 30 fps camera's frame period minus one inference, about
 PAPER_N: Final = 40  # ~25-60 ms each on this machine: 40 calls x 4 settings stays under 10 s
 
 
@@ -72,7 +78,6 @@ SHIPPED_SETTINGS: Final = (
     OrtSetting("basic.t1", opt="basic"),
     OrtSetting("off.t1", opt="off"),
     OrtSetting("all.t2", threads=2),
-    OrtSetting("all.t2.spin", threads=2, spin=True),
     OrtSetting("all.t1.parallel", parallel=True),
 )
 PAPER_SETTINGS: Final = (
@@ -133,13 +138,27 @@ def _flop(path: Path) -> int:
 
 
 def _infer_stage(
-    name: str, path_fn: Callable[[], Path], setting: OrtSetting, n: int, group: str, **facts: Any
+    name: str,
+    path_fn: Callable[[], Path],
+    setting: OrtSetting,
+    n: int,
+    group: str | None,
+    *,
+    gap_s: float = 0.0,
+    **facts: Any,
 ) -> Stage:
     def setup() -> Callable[[], Any]:
         path = path_fn()
         session = ort_session(path, setting)
         feed = _feed(path)
-        return lambda: session.run(None, feed)
+        if gap_s <= 0:
+            return lambda: session.run(None, feed)
+
+        def with_gap() -> None:
+            session.run(None, feed)
+            time.sleep(gap_s)  # idle like the daemon between frames: spinning shows in CPU
+
+        return with_gap
 
     def extra() -> dict[str, Any]:
         path = path_fn()
@@ -241,6 +260,18 @@ def stages() -> list[Stage]:
     ]
     for s in SHIPPED_SETTINGS:
         out.append(_infer_stage(f"cnn.ort.shipped.{s.name}", shipped_path, s, SHIPPED_N, "ship"))
+    for s in (OrtSetting("all.t2", threads=2), OrtSetting("all.t2.spin", threads=2, spin=True)):
+        out.append(
+            _infer_stage(
+                f"cnn.ort.shipped.{s.name}.gap",
+                shipped_path,
+                s,
+                GAP_N,
+                None,  # alone: a spinning pool would steal CPU from interleaved neighbours
+                gap_s=FRAME_GAP_S,
+                idle_gap_ms=FRAME_GAP_S * 1e3,
+            )
+        )
     for s in PAPER_SETTINGS:
         out.append(
             _infer_stage(

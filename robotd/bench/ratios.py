@@ -128,7 +128,7 @@ def compute_ratios(
         put(k, v, "measured float32 GEMM peak, GFLOP/s (flop / fastest call)")
 
     # --- what the settings and variants buy (interleaved groups) -----------------------
-    for setting in ("basic.t1", "off.t1", "all.t2", "all.t2.spin", "all.t1.parallel"):
+    for setting in ("basic.t1", "off.t1", "all.t2", "all.t1.parallel"):
         ratio(
             f"shipped_{setting}_over_all.t1",
             f"cnn.ort.shipped.{setting}",
@@ -136,10 +136,10 @@ def compute_ratios(
             f"shipped model, {setting} / all.t1 (p50, interleaved)",
         )
     ratio(
-        "shipped_all.t2.spin_cpu_over_all.t2",
-        "cnn.ort.shipped.all.t2.spin",
-        "cnn.ort.shipped.all.t2",
-        "process CPU per inference with thread-pool spinning / without",
+        "shipped_spin_cpu_over_no_spin",
+        "cnn.ort.shipped.all.t2.spin.gap",
+        "cnn.ort.shipped.all.t2.gap",
+        "process CPU per frame (inference + idle gap), 2 threads, spinning / not spinning",
         "cpu_ms",
     )
     for setting in ("all.t2", "basic.t1", "off.t1"):
