@@ -219,3 +219,21 @@ def test_net_stage_round_trips_poses_in_order() -> None:
     for _ in range(5):
         call()
     net._close_all()
+
+
+def test_results_markdown_from_the_json_line(capsys) -> None:  # type: ignore[no-untyped-def]
+    from robotd.cli import main
+
+    assert main(["bench", "--area", "kinematics", "--json"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "to_markdown.py"
+    spec = importlib.util.spec_from_file_location("to_markdown", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    md = mod.render(json.loads(line))
+    assert "| kinematics.wheel_speeds |" in md
+    assert "| kinematics_inverse_over_forward |" in md
+    assert "load average" in md
