@@ -12,8 +12,9 @@ variant to run:
 * ``cnn.ort.<model>.<setting>``: one inference (batch 1) of the shipped model and of the
   paper's architecture at 360x360 (untrained weights: the time does not depend on them)
   under graph optimisation off / basic / all, 1 or 2 intra-op threads, sequential or
-  parallel execution (spinning off). Each model's settings are one interleaved group, so
-  they see the same load. ``all.t1`` is what the daemon runs.
+  parallel execution (spinning off), and for the 360 px network also its int8 and fp16
+  variants (timing only: random weights and calibration). Each model's settings are one
+  interleaved group, so they see the same load. ``all.t1`` is what the daemon runs.
 * ``cnn.ort.shipped.all.t2[.spin].gap``: 2 threads without and with thread-pool
   spinning, each call followed by an idle gap like the daemon's between frames (the wall
   time includes the gap; compare ``cpu_ms``: a spinning pool burns CPU after the call).
@@ -175,6 +176,26 @@ def paper360_path() -> Path:
     return paper360_fp32()
 
 
+def paper360_int8_path() -> Path:
+    """robotd.bench.vision's static int8 (QOperator) of the 360 px network, random calibration."""
+    from robotd.bench.vision import paper360_int8
+
+    return paper360_int8()
+
+
+def paper360_fp16_path() -> Path:
+    """float16 of the 360 px network (cached)."""
+    from robotd.bench import variants
+    from robotd.bench.vision import CACHE
+
+    path = CACHE / "paper360-untrained-fp16.onnx"
+    if not path.is_file():
+        tmp = path.with_suffix(".tmp.onnx")
+        variants.make_fp16(paper360_path(), tmp)
+        tmp.replace(path)
+    return path
+
+
 def _file_hash(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
 
@@ -284,6 +305,12 @@ def stages() -> list[Stage]:
             )
         )
     base = OrtSetting("all.t1")
+    for tag, fn in (("int8", paper360_int8_path), ("fp16", paper360_fp16_path)):
+        out.append(
+            _infer_stage(
+                f"cnn.ort.paper360.{tag}.all.t1", fn, base, PAPER_N, "paper", weights="untrained"
+            )
+        )
     out.append(_infer_stage("cnn.variant.fp32", shipped_path, base, SHIPPED_N, "variant"))
     for v in VARIANT_FILES:
         n = SHIPPED_N if v != "int8-dynamic" else SHIPPED_N // 3  # ConvInteger is slow

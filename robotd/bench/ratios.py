@@ -110,6 +110,16 @@ def compute_ratios(
                 g / pk["peak_1core_gflops"],
                 f"{t} GFLOP/s / measured one-core float32 GEMM peak",
             )
+        # FLOP per CPU-second: what the kernels achieve while they hold a core, which a
+        # shared machine's preemption (wall >> CPU at one thread) does not dilute
+        gc = gflops(stages[t], "cpu_ms") if t in stages else None
+        put(f"cnn_{name}_gflops_per_cpu_s", gc, f"{t} FLOP / process CPU time per call")
+        if gc and pk.get("peak_1core_gflops"):
+            put(
+                f"cnn_{name}_cpu_over_peak_1core",
+                gc / pk["peak_1core_gflops"],
+                f"{t} GFLOP per CPU-second / measured one-core float32 GEMM peak",
+            )
     g2 = gflops(stages[PAPER_T2]) if PAPER_T2 in stages else None
     if g2 and pk.get("peak_gflops"):
         put(
@@ -148,6 +158,13 @@ def compute_ratios(
             f"cnn.ort.paper360.{setting}",
             PAPER_T1,
             f"paper 360 network, {setting} / all.t1 (p50, interleaved)",
+        )
+    for variant in ("int8", "fp16"):
+        ratio(
+            f"paper360_{variant}_over_fp32",
+            f"cnn.ort.paper360.{variant}.all.t1",
+            PAPER_T1,
+            f"paper 360 network as {variant} / float32, all.t1 (p50, interleaved)",
         )
     for variant in ("int8-static", "int8-qdq", "int8-dynamic", "fp16"):
         ratio(
