@@ -175,6 +175,7 @@ def test_issue_ratios_from_synthetic_stages() -> None:
     assert peaks(stages) == {"peak_gflops": 400.0, "peak_1core_gflops": 200.0}
     assert r["cnn_shipped_gflops"] == pytest.approx(100.0)
     assert r["cnn_shipped_over_peak_1core"] == pytest.approx(0.5)
+    assert r["cnn_shipped_gflops_per_cpu_s"] == pytest.approx(100.0)  # cpu_ms = p50 here
     assert r["cnn_paper360_t2_over_peak"] == pytest.approx(100.0 / 400.0)
     assert r["cnn_paper360_t2_over_theoretical"] == pytest.approx(100.0 / 800.0)
     assert "variant_fp16_over_fp32" not in r  # not measured: not invented
