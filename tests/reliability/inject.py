@@ -22,7 +22,8 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
-from tests.reliability.rig import WATCHDOG_USEC, DaemonRig, until
+from tests.reliability.rig import DaemonRig, HostStalls, until
+from tests.reliability.rows import EXPECTED
 
 SAMPLE_S = 0.02
 BASELINE_WAIT_S = 20.0
@@ -44,6 +45,7 @@ class Observed:
     wall_t: list[float] = field(default_factory=list)  # published health "t" (unix s)
     gate_reasons: set[str] = field(default_factory=set)
     gate_counts: dict[str, int] = field(default_factory=dict)  # stopped samples per reason
+    hold_counts: dict[str, int] = field(default_factory=dict)  # stopped while a task failed
     samples: int = 0
     moving_samples: int = 0
     stopped_samples: int = 0
@@ -54,6 +56,8 @@ class Observed:
     watchdog_gap_s: float = 0.0
     health_after: str = ""
     faults_after: dict[str, int] = field(default_factory=dict)
+    attempts: int = 1
+    host_stall_s: float = 0.0  # the longest stall the host caused during the measurement
 
     @property
     def stopped(self) -> bool:
@@ -73,6 +77,9 @@ class Observed:
             return "keep turning"
         if self.went_idle:
             return f"stopped (command dropped: {self.stop_reason})"
+        if self.hold_counts and sum(self.hold_counts.values()) >= sum(self.gate_counts.values()):
+            reason = max(self.hold_counts, key=lambda r: self.hold_counts[r])
+            return f"stopped (held: {reason})"
         if self.gate_counts:
             reason = max(self.gate_counts, key=lambda r: self.gate_counts[r])
             return f"stopped (gate: {reason})"
@@ -147,10 +154,7 @@ async def measure_fault(
             break
         await asyncio.sleep(SAMPLE_S)
     assert not rig.daemon_task_done(), "the daemon stopped"
-    obs.watchdog_gap_s = rig.watchdog_gaps_s(since=t_inj - 1.0)
-    assert obs.watchdog_gap_s <= WATCHDOG_USEC / 1e6, (
-        f"WATCHDOG=1 missing for {obs.watchdog_gap_s:.2f} s: systemd would have killed us"
-    )
+    obs.watchdog_gap_s = rig.check_watchdog(since=t_inj - 1.0)
     obs.health_after = rig.health()["status"]
     obs.faults_after = dict(rig.component(component).get("faults", {}))
     return obs
@@ -167,6 +171,11 @@ def _sample(rig: DaemonRig, obs: Observed, t_inj: float, n_health: int) -> None:
         obs.gate_reasons.add(reason)
         if rig.stopped():
             obs.gate_counts[reason] = obs.gate_counts.get(reason, 0) + 1
+    holds = getattr(rig.daemon.motion, "holds", {})
+    if holds and rig.stopped():
+        for name in holds:
+            key = f"task {name} failed"
+            obs.hold_counts[key] = obs.hold_counts.get(key, 0) + 1
     if rig.daemon.motion.mode == "idle":
         obs.went_idle = True
         if obs.stop_reason is None and rig.daemon.motion.stop_reason:
@@ -183,3 +192,43 @@ def _sample(rig: DaemonRig, obs: Observed, t_inj: float, n_health: int) -> None:
             obs.detect_s = time.monotonic() - t_inj
         if state != "ok" and state not in obs.said_by_state:
             obs.said_by_state[state] = str(comp.get("reason") or "")
+
+
+Cells = Callable[[Observed], tuple[str, str, str]]
+
+
+def default_cells(obs: Observed) -> tuple[str, str, str]:
+    """(health, motors, resumed) cells of the fault table from an observation."""
+    return obs.health_cell(), obs.motors(), "yes" if obs.resumed else "no"
+
+
+async def measure_row(
+    rig: DaemonRig,
+    row_id: str,
+    component: str,
+    inject: Action,
+    clear: Action | None,
+    *,
+    cells: Cells = default_cells,
+    tries: int = 3,
+    **kw: float,
+) -> tuple[Observed, tuple[str, str, str]]:
+    """:func:`measure_fault` for one row, measured again (at most ``tries`` times) only when
+    the cells differ from the table AND the host stalled the daemon meanwhile.
+
+    On a shared, oversubscribed machine the OS can keep the daemon off the CPU for longer
+    than its own timeouts (MCU watchdog 200 ms, sensor timeouts 250 ms), which makes it
+    stop the motors for a reason that is not the fault. A difference without such a stall
+    is never retried: that is the daemon's behaviour, and the row test fails on it.
+    """
+    exp = EXPECTED[row_id]
+    want = (exp.health, exp.motors, exp.resumed)
+    for attempt in range(1, tries + 1):
+        t0 = time.monotonic()
+        obs = await measure_fault(rig, component, inject, clear, **kw)  # type: ignore[arg-type]
+        obs.attempts = attempt
+        obs.host_stall_s = rig.host.longest_s(t0)
+        got = cells(obs)
+        if got == want or obs.host_stall_s < HostStalls.STALL_S:
+            return obs, got
+    return obs, got

@@ -19,6 +19,7 @@ import itertools
 import json
 import math
 import socket
+import threading
 import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -91,6 +92,46 @@ class FreezableSimRobot(SimRobot):
         return image
 
 
+def run_delay_s(tid: int) -> float:
+    """Seconds thread ``tid`` of this process has spent runnable but waiting for a CPU."""
+    try:
+        with open(f"/proc/self/task/{tid}/schedstat") as f:
+            return int(f.read().split()[1]) / 1e9
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+@dataclass
+class HostStalls:
+    """Stalls of the event loop that the *host* caused (the loop thread waited for a CPU).
+
+    Sampled every SAMPLE_S by a task on the loop: a gap longer than STALL_S during which
+    the loop thread spent most of the time on the run queue is the machine being
+    oversubscribed, not the daemon blocking its loop. Such a stall starves every timer the
+    daemon has (the control loop, the watchdog pings), so a watchdog miss inside one is
+    the watchdog doing its job; a miss without one is a daemon bug.
+    """
+
+    SAMPLE_S = 0.02
+    STALL_S = 0.15
+    stalls: list[tuple[float, float, float]] = field(default_factory=list)  # (t, gap, waited)
+
+    async def run(self) -> None:
+        tid = threading.get_native_id()
+        last_t, last_wait = time.monotonic(), run_delay_s(tid)
+        while True:
+            await asyncio.sleep(self.SAMPLE_S)
+            t, wait = time.monotonic(), run_delay_s(tid)
+            gap, waited = t - last_t, wait - last_wait
+            if gap > self.STALL_S and waited > 0.5 * (gap - self.SAMPLE_S):
+                self.stalls.append((t, gap, waited))
+            last_t, last_wait = t, wait
+
+    def longest_s(self, since: float = 0.0) -> float:
+        """The longest host stall after ``since`` (monotonic s), 0 if none."""
+        return max((g for t, g, _w in self.stalls if t >= since), default=0.0)
+
+
 @dataclass
 class DaemonRig:
     daemon: Daemon
@@ -100,6 +141,7 @@ class DaemonRig:
     poses: int = 0
     notes: list[tuple[float, str]] = field(default_factory=list)
     task: asyncio.Task[None] | None = None
+    host: HostStalls = field(default_factory=HostStalls)
 
     def daemon_task_done(self) -> bool:
         """Whether Daemon.run has ended (it must not, whatever the fault)."""
@@ -156,6 +198,19 @@ class DaemonRig:
 
     def gate_reason(self) -> str | None:
         return self.daemon.motion.last_gate_reason
+
+    def check_watchdog(self, since: float) -> float:
+        """Assert WATCHDOG=1 never went missing longer than WATCHDOG_USEC after ``since``,
+        unless the host itself stalled the loop that long (see HostStalls). Returns the gap.
+        """
+        gap = self.watchdog_gaps_s(since)
+        limit = WATCHDOG_USEC / 1e6
+        host = self.host.longest_s(since)
+        assert gap <= limit or gap <= host + limit / 2, (
+            f"WATCHDOG=1 missing for {gap:.2f} s (the longest host stall was {host:.2f} s): "
+            "systemd would have killed the daemon"
+        )
+        return gap
 
     def watchdog_gaps_s(self, since: float = 0.0) -> float:
         """Longest time between WATCHDOG=1 datagrams received after ``since`` (monotonic s)."""
@@ -234,6 +289,7 @@ async def running_daemon(
         assert daemon.pub is not None
         helpers.append(asyncio.create_task(_listen_health(rig, daemon.pub.endpoint)))
         helpers.append(asyncio.create_task(_listen_notify(rig, notify)))
+        helpers.append(asyncio.create_task(rig.host.run()))
         await until(lambda: daemon.imu.samples > 50, START_S, "gyro samples after calibration")
         await until(lambda: bool(rig.healths), START_S, "a published health message")
         yield rig

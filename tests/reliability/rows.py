@@ -50,11 +50,11 @@ EXPECTED: dict[str, Expected] = {
     # --- camera ----------------------------------------------------------------------
     "camera-unplug": Expected(
         "camera unplugged for 2 s, then plugged back", RUNS,
-        "camera failed", "stopped (command dropped: task vision failed)", "no",
+        "camera failed", "stopped (held: task vision failed)", "yes",
     ),
     "camera-frozen": Expected(
         "camera repeats one frame (new timestamps) for 3 s", RUNS,
-        "nothing (not detected)", "keep turning", NA,
+        "camera failed", "keep turning", "yes",
     ),
     # --- IMU (direct I2C, fake MPU6050) ------------------------------------------------
     "i2c-burst": Expected(

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from tests.reliability.inject import Observed, measure_fault
+from tests.reliability.inject import Observed, measure_row
 from tests.reliability.observe import observed
 from tests.reliability.rig import running_daemon
 from tests.reliability.rows import RUNS, record
@@ -26,47 +26,50 @@ async def _imu(tmp_path: Path, model: Path) -> dict[str, Any]:
                 return int(source.stats["i2c_errors"]) if source is not None else 0
 
             e0 = i2c_errors()
-            out["i2c-burst"] = await measure_fault(
-                rig, "imu", lambda: chip.inject_errors(BURST_ERRORS), None, hold_s=1.0
-            )
-            out["burst_i2c_errors"] = i2c_errors() - e0
-            out["i2c-bus-down"] = await measure_fault(
-                rig, "imu", lambda: chip.set_error_rate(1.0), lambda: chip.set_error_rate(0.0),
-                hold_s=BUS_DOWN_S,
+            out["i2c-burst"] = await measure_row(
+                rig, "i2c-burst", "imu", lambda: chip.inject_errors(BURST_ERRORS), None,
+                hold_s=1.0,
             )  # fmt: skip
-            out["imu-gone"] = await measure_fault(
-                rig, "imu", chip.vanish, lambda: chip.reappear(power_cycled=True), hold_s=GONE_S
-            )
+            out["burst_i2c_errors"] = i2c_errors() - e0
+            out["i2c-bus-down"] = await measure_row(
+                rig, "i2c-bus-down", "imu", lambda: chip.set_error_rate(1.0),
+                lambda: chip.set_error_rate(0.0), hold_s=BUS_DOWN_S,
+            )  # fmt: skip
+            out["imu-gone"] = await measure_row(
+                rig, "imu-gone", "imu", chip.vanish, lambda: chip.reappear(power_cycled=True),
+                hold_s=GONE_S,
+            )  # fmt: skip
             out["reinits"] = source.stats["reinits"] if source is not None else None
         return out
 
     return await observed("imu", measure)
 
 
-def _row(row_id: str, obs: Observed, test: str, **extra: Any) -> None:
+def _row(row_id: str, got: tuple[Observed, tuple[str, str, str]], test: str, **extra: Any) -> None:
+    obs, (health, motors, resumed) = got
     record(
-        row_id, outcome=RUNS, health=obs.health_cell(), motors=obs.motors(),
-        resumed="yes" if obs.resumed else "no", detect_s=obs.detect_s, resume_s=obs.resume_s,
-        said=obs.said, stop_s=obs.stop_s, test=f"{__name__}::{test}", **extra,
+        row_id, outcome=RUNS, health=health, motors=motors, resumed=resumed,
+        detect_s=obs.detect_s, resume_s=obs.resume_s, said=obs.said, stop_s=obs.stop_s,
+        test=f"{__name__}::{test}", attempts=obs.attempts, **extra,
     )  # fmt: skip
 
 
 async def test_burst_of_i2c_errors(tmp_path: Path, cnn_model: Path) -> None:
     got = await _imu(tmp_path, cnn_model)
     assert got["burst_i2c_errors"] >= BURST_ERRORS, "the burst never reached the driver"
-    obs: Observed = got["i2c-burst"]
-    _row("i2c-burst", obs, "test_burst_of_i2c_errors", i2c_errors=got["burst_i2c_errors"])
+    _row("i2c-burst", got["i2c-burst"], "test_burst_of_i2c_errors",
+         i2c_errors=got["burst_i2c_errors"])  # fmt: skip
 
 
 async def test_i2c_bus_down(tmp_path: Path, cnn_model: Path) -> None:
-    obs: Observed = (await _imu(tmp_path, cnn_model))["i2c-bus-down"]
-    assert obs.detect_s is not None and obs.said
-    _row("i2c-bus-down", obs, "test_i2c_bus_down")
+    got = (await _imu(tmp_path, cnn_model))["i2c-bus-down"]
+    assert got[0].detect_s is not None and got[0].said
+    _row("i2c-bus-down", got, "test_i2c_bus_down")
 
 
 async def test_imu_gone_and_back(tmp_path: Path, cnn_model: Path) -> None:
     got = await _imu(tmp_path, cnn_model)
-    obs: Observed = got["imu-gone"]
+    obs, _cells = got["imu-gone"]
     assert obs.detect_s is not None and obs.said
     assert got["reinits"] and got["reinits"] >= 1, "a power-cycled chip must be configured again"
-    _row("imu-gone", obs, "test_imu_gone_and_back", reinits=got["reinits"])
+    _row("imu-gone", got["imu-gone"], "test_imu_gone_and_back", reinits=got["reinits"])

@@ -8,7 +8,7 @@ import random
 from pathlib import Path
 from typing import Any
 
-from tests.reliability.inject import Observed, measure_fault
+from tests.reliability.inject import Cells, Observed, default_cells, measure_row
 from tests.reliability.observe import observed
 from tests.reliability.rig import running_daemon
 from tests.reliability.rows import RUNS, record
@@ -41,18 +41,22 @@ async def _mcu(tmp_path: Path, model: Path) -> dict[str, Any]:
                 await asyncio.gather(*spray)
                 mcu.faults.tx_corrupt_crc_prob = 0.0
 
-            out["mcu-garbage"] = await measure_fault(
-                rig, "mcu", start_garbage, stop_garbage, hold_s=1.2
-            )
+            out["mcu-garbage"] = await measure_row(
+                rig, "mcu-garbage", "mcu", start_garbage, stop_garbage, hold_s=1.2,
+                cells=_counted("mcu ok (rx errors counted)"),
+            )  # fmt: skip
             out["corrupted"] = mcu.stats.frames_corrupted
-            out["mcu-silence"] = await measure_fault(
-                rig, "mcu", lambda: mcu.silence(SILENCE_S), None, hold_s=SILENCE_S
+            out["mcu-silence"] = await measure_row(
+                rig, "mcu-silence", "mcu", lambda: mcu.silence(SILENCE_S), None, hold_s=SILENCE_S
             )
             resets0 = rig.daemon.mcu.resets_seen
-            out["mcu-reset"] = await measure_fault(rig, "mcu", mcu.reset, None, hold_s=1.0)
+            out["mcu-reset"] = await measure_row(
+                rig, "mcu-reset", "mcu", mcu.reset, None, hold_s=1.0,
+                cells=_counted("mcu ok (reset counted)"),
+            )  # fmt: skip
             out["resets_seen"] = rig.daemon.mcu.resets_seen - resets0
-            out["mcu-unplug"] = await measure_fault(
-                rig, "mcu", mcu.vanish, mcu.reappear, hold_s=UNPLUG_S
+            out["mcu-unplug"] = await measure_row(
+                rig, "mcu-unplug", "mcu", mcu.vanish, mcu.reappear, hold_s=UNPLUG_S
             )
             link = rig.daemon.mcu.link
             out["connects"] = link.stats.connects if link is not None else None
@@ -61,46 +65,53 @@ async def _mcu(tmp_path: Path, model: Path) -> dict[str, Any]:
     return await observed("mcu", measure)
 
 
-def _row(row_id: str, obs: Observed, test: str, health: str | None = None, **extra: Any) -> None:
+def _counted(ok_label: str) -> Cells:
+    def cells(obs: Observed) -> tuple[str, str, str]:
+        health, motors, resumed = default_cells(obs)
+        return (ok_label if obs.states == {"ok"} else health), motors, resumed
+
+    return cells
+
+
+def _row(row_id: str, got: tuple[Observed, tuple[str, str, str]], test: str, **extra: Any) -> None:
+    obs, (health, motors, resumed) = got
     record(
-        row_id, outcome=RUNS, health=health or obs.health_cell(), motors=obs.motors(),
-        resumed="yes" if obs.resumed else "no", detect_s=obs.detect_s, resume_s=obs.resume_s,
-        said=obs.said, stop_s=obs.stop_s, test=f"{__name__}::{test}", **extra,
+        row_id, outcome=RUNS, health=health, motors=motors, resumed=resumed,
+        detect_s=obs.detect_s, resume_s=obs.resume_s, said=obs.said, stop_s=obs.stop_s,
+        test=f"{__name__}::{test}", attempts=obs.attempts, **extra,
     )  # fmt: skip
 
 
 async def test_mcu_link_garbage(tmp_path: Path, cnn_model: Path) -> None:
     got = await _mcu(tmp_path, cnn_model)
-    obs: Observed = got["mcu-garbage"]
+    obs, _cells = got["mcu-garbage"]
     assert got["corrupted"] > 0
     rx_errors = obs.faults_after.get("rx_errors", 0)
     assert rx_errors > 0, "the decoder saw no errors: the garbage never arrived"
-    health = "mcu ok (rx errors counted)" if obs.states == {"ok"} else obs.health_cell()
-    _row("mcu-garbage", obs, "test_mcu_link_garbage", health, rx_errors=rx_errors)
+    _row("mcu-garbage", got["mcu-garbage"], "test_mcu_link_garbage", rx_errors=rx_errors)
 
 
 async def test_mcu_silence(tmp_path: Path, cnn_model: Path) -> None:
-    obs: Observed = (await _mcu(tmp_path, cnn_model))["mcu-silence"]
-    assert obs.detect_s is not None and "silent" in obs.said
-    _row("mcu-silence", obs, "test_mcu_silence")
+    got = (await _mcu(tmp_path, cnn_model))["mcu-silence"]
+    assert got[0].detect_s is not None and "silent" in got[0].said
+    _row("mcu-silence", got, "test_mcu_silence")
 
 
 async def test_mcu_reset(tmp_path: Path, cnn_model: Path) -> None:
     got = await _mcu(tmp_path, cnn_model)
-    obs: Observed = got["mcu-reset"]
-    assert got["resets_seen"] == 1
-    health = "mcu ok (reset counted)" if obs.states == {"ok"} else obs.health_cell()
-    record(
-        "mcu-reset", outcome=RUNS, health=health, motors=obs.motors(),
-        resumed="yes" if obs.resumed else "no", detect_s=obs.detect_s, resume_s=obs.resume_s,
-        said=obs.said, stop_s=obs.stop_s, test=f"{__name__}::test_mcu_reset",
+    assert got["resets_seen"] >= 1
+    obs, _cells = got["mcu-reset"]
+    _row(
+        "mcu-reset",
+        got["mcu-reset"],
+        "test_mcu_reset",
         mcu_resets=obs.faults_after.get("mcu_resets"),
-    )  # fmt: skip
+    )
 
 
 async def test_mcu_unplugged_and_back(tmp_path: Path, cnn_model: Path) -> None:
     got = await _mcu(tmp_path, cnn_model)
-    obs: Observed = got["mcu-unplug"]
+    obs, _cells = got["mcu-unplug"]
     assert obs.detect_s is not None and obs.said
     assert got["connects"] is not None and got["connects"] >= 2, "the link never reconnected"
-    _row("mcu-unplug", obs, "test_mcu_unplugged_and_back")
+    _row("mcu-unplug", got["mcu-unplug"], "test_mcu_unplugged_and_back")

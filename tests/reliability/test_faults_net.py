@@ -131,7 +131,7 @@ async def test_slow_subscriber(tmp_path: Path, cnn_model: Path, monkeypatch) -> 
     assert rate > 50, f"a stalled subscriber slowed everyone down: {rate:.0f} Hz"
     _net_row(
         "sub-slow", got["sub-slow"], "test_slow_subscriber",
-        f"pose rate to a healthy subscriber meanwhile: {rate:.0f} Hz",
+        f"pose messages to a healthy subscriber meanwhile: {rate:.0f} Hz",
         healthy_sub_rate_hz=round(rate, 1),
         control_jitter_p99_ms=got["jitter_after"]["p99"],
     )  # fmt: skip
@@ -142,7 +142,7 @@ async def test_vanished_subscribers(tmp_path: Path, cnn_model: Path, monkeypatch
     assert got["subs"] == VANISHING_SUBS and got["garbage_bytes"] > 0
     _net_row(
         "sub-vanished", got["sub-vanished"], "test_vanished_subscribers",
-        f"{got['subs']} subscribers gone, {got['garbage_bytes']} B of garbage; nothing logged above WARNING",
+        f"{got['subs']} subscribers gone, {got['garbage_bytes']} B of raw garbage at the PUB port",
         garbage_bytes=got["garbage_bytes"],
     )  # fmt: skip
 

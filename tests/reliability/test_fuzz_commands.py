@@ -31,7 +31,7 @@ import zmq
 
 from firmware_iface import messages as m
 from robotd.net.commands import request
-from tests.reliability.rig import WATCHDOG_USEC, DaemonRig, running_daemon, until
+from tests.reliability.rig import DaemonRig, running_daemon, until
 
 SEED = 20240612
 RANDOM_JSON = 400
@@ -242,7 +242,7 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
         # --- the daemon is unharmed ---------------------------------------------------
         status = await request(d.cmd.endpoint if d.cmd else "", {"cmd": "status"}, context=rig.ctx)
         assert status["ok"] and status["health"]["state"] == "ok", status["health"]["status"]
-        assert rig.watchdog_gaps_s(since=t_fuzz) <= WATCHDOG_USEC / 1e6
+        rig.check_watchdog(since=t_fuzz)
         assert not rig.daemon_task_done()
         refused = d.cmd.refused if d.cmd else 0
     total = len(corpus) + PIPELINED + flooded + 300

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from firmware_iface import codec
 from firmware_iface import messages as m
-from tests.reliability.rig import WATCHDOG_USEC, running_daemon, until
+from tests.reliability.rig import running_daemon, until
 
 FLOOD_BYTES = 256 * 1024
 CHUNK = 4096
@@ -94,7 +94,7 @@ async def test_garbage_both_ways_on_the_running_link(tmp_path: Path) -> None:
         assert rig.wheels() == 0.0
         assert host_errors > 0 and mcu_errors > 0, (host_errors, mcu_errors)
         await until(lambda: rig.health()["state"] == "ok", 10.0, "all ok after the floods")
-        assert rig.watchdog_gaps_s(since=t0) <= WATCHDOG_USEC / 1e6
+        rig.check_watchdog(since=t0)
         assert not rig.daemon_task_done()
         # the link still carries commands: the robot can be driven afterwards
         await rig.drive()
