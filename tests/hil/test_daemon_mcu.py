@@ -230,7 +230,9 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     cmds = after_stop()
     # frames already on the wire may land first; from the first zero on, only zeros
     assert all(c == zero for c in cmds[cmds.index(zero) :]), cmds
-    assert len(cmds) - cmds.index(zero) <= 3  # and the stop came before anything else
+    # and the stop came first: at most one frame already on the wire precedes it (the
+    # daemon may repeat the zero command while it shuts down; repeats are harmless)
+    assert cmds.index(zero) <= 1, cmds
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) < 0.05, what="stop")
 
 
