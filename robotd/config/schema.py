@@ -148,6 +148,29 @@ class MarkersSection:
     track_margin_deg: float = opt(3.0, min=0.0, max=30.0, doc="patch margin for prediction error")
     full_search_every: int = opt(0, min=0, doc="force a ring search every N frames; 0 = on loss")
     opencv_threads: int = opt(1, min=0, max=64, doc="cv2.setNumThreads (process-wide); 0 = keep")
+    # The daemon's marker source (robotd/daemon/markers_source.py, vision.method markers/both):
+    # the 360-degree camera (frames of equirect_width x equirect_height), its mounting, and
+    # how fixes go to the EKF. The simulator renders at min(camera_fps, solve_rate_hz).
+    camera_backend: str = opt("sim", choices=("sim", "v4l2", "file"), doc="360 camera source")
+    camera_device: str = opt("/dev/robotd-camera360", doc="V4L2 node of the 360 camera")
+    camera_path: str = opt("", doc="backend=file: a video or folder of equirectangular frames")
+    camera_fps: float = opt(30.0, min=0.5, max=120.0, doc="frame rate asked of the 360 camera")
+    camera_fourcc: str = opt("MJPG", doc="four-character pixel format asked of V4L2")
+    solve_rate_hz: float = opt(3.0, min=0.1, max=60.0, doc="marker fixes per second, at most")
+    camera_height_m: float = opt(0.9, min=0.05, max=5.0, doc="360 camera above the floor")
+    height_tolerance_m: float = opt(0.25, min=0.01, doc="fixes off camera_height_m more: refused")
+    mount_yaw_deg: float = opt(0.0, min=-180.0, max=180.0, doc="camera forward, CCW from robot's")
+    mount_offset_m: list[float] = opt(
+        [0.0, 0.0], min=-1.0, max=1.0, doc="camera centre in the robot frame (x_r, y_r)"
+    )
+    fix_min_sigma_m: float = opt(0.01, min=0.0, max=1.0, doc="floor on a fix's position std (EKF)")
+    fix_min_sigma_deg: float = opt(0.2, min=0.0, max=10.0, doc="floor on a fix's heading std (EKF)")
+    capture_time_sigma_s: float = opt(
+        0.01, min=0.0, max=1.0, doc="capture-time uncertainty: adds speed x this to a fix's std"
+    )
+    reinit_after_rejects: int = opt(
+        5, min=0, max=100, doc="consistent fixes the EKF refused in a row: reset pose; 0 = never"
+    )
 
 
 @dataclass(frozen=True)
