@@ -223,7 +223,8 @@ class PoseEkf(EkfEngine):
             r[0, 0] = r[1, 1] = sv * sv
             r[2, 2] = sw * sw + (x[m.CW] * p.gyro_sigma_rad_s) ** 2
             hx = m.odometry_model(x, gyro[1], self._h_odo3)
-            self._update(self._h_odo3, hx, np.array([u, v, om]), r, m.residual_plain, None)
+            z = np.array([u, v, om])
+            self._update(self._h_odo3, hx, z, r, m.residual_plain, None, damp=self._odo_damp)
         else:  # no gyro: the wheels' turn rate is the heading input instead
             r = np.eye(2) * sv * sv
             hx = m.odometry_model(x, None, self._h_odo2)

@@ -15,6 +15,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from robotd.config.schema import FusionSection
+from robotd.field import Grid
 from robotd.fusion import model as m
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector
@@ -119,6 +120,12 @@ class EkfEngine:
         # turn scale) that the gyro knows far better. Those gain rows are damped.
         self._vision_damp = np.ones(m.DIM_X)
         self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
+        # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
+        # bias-heading correlation that would also rewrite the heading as if the new bias
+        # had always held, which over minutes of a slowly walking bias overcorrects by
+        # degrees. The heading is left to the gyro; the bias is corrected from now on.
+        self._odo_damp = np.ones(m.DIM_X)
+        self._odo_damp[m.TH] = 0.0
         self._history = History(int(params.history_s * 1e9), self._snapshot(0))
         self._kidnap = KidnapDetector(
             window_s=params.kidnap_window_s,
@@ -127,6 +134,7 @@ class EkfEngine:
             spread_m=params.kidnap_spread_m,
             min_offset_m=params.push_min_offset_m,
             shift_m=params.kidnap_shift_m,
+            mirror_center=(Grid().width_m / 2, Grid().height_m / 2),
         )
 
     @property

@@ -18,7 +18,15 @@ when, among the last ``ceil(min_rejects / reject_frac)`` fixes (none older than
   (``push_spread_m``): a cell-level fix is off by the same amount for as long as the
   robot stays in one cell, so one cell's worth of consistent offset is quantisation.
 
-Scattered outliers fail the last test; a kidnapping passes both after about
+One more test guards against the field's symmetry: a soccer field looks the same turned
+by 180° about its centre c, and a CNN that confuses a position p with its mirror
+2c − p does so for seconds on end. Such a streak is consistent too, but it fits the
+mirror model z ≈ 2c − x̂ at least as well as the offset model z ≈ x̂ + Δ (the mirror
+moves the opposite way to the robot); a verdict whose fixes fit the mirror model within
+``mirror_tol_m`` and as tightly as the offset model is refused. A robot that was really
+put down at the mirror of its estimate is found once it moves.
+
+Scattered outliers fail the spread test; a kidnapping passes both after about
 ``min_rejects`` fixes (0.5 s at 12 Hz with the defaults). The answer is the median
 offset; the filter moves its position by it when it is large (a kidnapping) and
 otherwise widens its position covariance so that the next fixes pull it over (a push).
@@ -59,12 +67,15 @@ class KidnapDetector:
         shift_m: offsets at least this long need no span (a kidnapping).
         min_span_m: the spread of fix positions that shows more than one cell.
         push_spread_m: ``spread_m`` for offsets shorter than ``shift_m``.
+        mirror_center: the field's centre of symmetry (m), None to skip the mirror test.
+        mirror_tol_m: how close to the mirror model a refused streak is.
     """
 
     def __init__(
         self, *, window_s: float, min_rejects: int, reject_frac: float, spread_m: float,
         min_offset_m: float = float("inf"), shift_m: float = 0.0, min_span_m: float = 0.5,
-        push_spread_m: float = 0.15,
+        push_spread_m: float = 0.15, mirror_center: tuple[float, float] | None = None,
+        mirror_tol_m: float = 0.75,
     ) -> None:  # fmt: skip
         if window_s <= 0 or min_rejects < 2 or not 0.0 <= reject_frac <= 1.0 or spread_m <= 0:
             raise ValueError(
@@ -79,8 +90,25 @@ class KidnapDetector:
         self.shift_m = shift_m
         self.min_span_m = min_span_m
         self.push_spread_m = push_spread_m
+        self.mirror_center = mirror_center
+        self.mirror_tol_m = mirror_tol_m
         self.n_recent = math.ceil(min_rejects / max(reject_frac, 1e-9))
         self._log: deque[tuple[int, bool, float, float, float, float]] = deque(maxlen=self.n_recent)
+
+    def _mirror_like(self, offset_spread: float) -> bool:
+        """True when the disagreeing fixes look like the field's mirror of the estimate."""
+        if self.mirror_center is None:
+            return False
+        c = np.asarray(self.mirror_center)
+        rows = [(x, y, a, b) for _, ok, x, y, a, b in self._log if not ok]
+        zr = np.asarray(rows)
+        if not np.isfinite(zr).all():
+            return False
+        z, r = zr[:, 2:4], zr[:, 0:2]
+        mirror = 2.0 * z - r - 2.0 * c  # z + x̂ − 2c with x̂ = z − r
+        med = np.median(mirror, axis=0)
+        mad = float(np.median(np.abs(mirror - med), axis=0).max())
+        return bool(np.hypot(*med) < self.mirror_tol_m and mad <= offset_spread)
 
     def reset(self) -> None:
         """Forget the window (after a re-initialisation or ``set_pose``)."""
@@ -108,6 +136,8 @@ class KidnapDetector:
         mad = np.median(np.abs(r - med), axis=0)
         spread = float(mad.max())
         if spread > self.spread_m:
+            return None
+        if self._mirror_like(spread):
             return None
         if math.hypot(*med) < self.shift_m:  # a push, not a kidnapping: be stricter
             z = np.asarray([(a, b) for _, ok, _, _, a, b in self._log if not ok])

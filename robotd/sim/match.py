@@ -391,7 +391,12 @@ class _MatchRig:
             true_cell = -1
         accepted = None
         if r.usable:
+            kidnaps = self.ekf.stats.kidnaps
+            before = self._live_error()
             accepted = self.ekf.update_cnn(p.t_capture_ns, r.probs, "cnn")
+            if self.ekf.stats.kidnaps != kidnaps:  # a re-initialisation: did it help?
+                t_s = (self.clock.now_ns() - self.t_start_ns) / 1e9
+                self.trace.reinits.append((t_s, before, self._live_error()))
         fix_err = math.hypot(r.xy[0] - p.true_xy[0], r.xy[1] - p.true_xy[1])
         self.trace.fixes.append(
             (
@@ -402,6 +407,12 @@ class _MatchRig:
                 float(r.p),
             )
         )
+
+    def _live_error(self) -> float:
+        """Distance (m) between the filter's live position and the true one now."""
+        e = self.ekf.estimate(self.clock.now_ns())
+        x, y, _ = self.world.pose
+        return math.hypot(e.x - x, e.y - y)
 
     def _record(self, t_ns: int, t_match: float) -> None:
         e = self.ekf.estimate(t_ns)

@@ -8,6 +8,9 @@ Definitions (all from the 100 Hz trace of true and estimated pose):
 - ``rmse_m``, ``max_err_m``: position error outside that window (``rmse_all_m``: with it);
 - ``heading_rmse_deg``, ``heading_max_err_deg``: over the whole match (a kidnapping
   does not turn the robot);
+- ``reinits_outside_kidnap``: position re-initialisations other than the one that found
+  the kidnapped robot (pushes by other robots cause legitimate ones);
+  ``false_reinits``: re-initialisations that left the position further off than before;
 - ``vision_reject_frac``: share of usable CNN fixes the EKF's gate refused;
   ``cnn_cell_accuracy``: share of frames whose arg-max cell was the true cell;
   ``cnn_fix_rmse_m``: the raw CNN position error, to compare the fused one with.
@@ -26,6 +29,7 @@ from robotd.field import CELL_M, GRID_COLS, GRID_ROWS
 RECOVER_ERR_M = 0.5
 RECOVER_HOLD_S = 1.0
 DETECT_WINDOW_S = 5.0
+FALSE_REINIT_M = 0.1
 
 
 @dataclass
@@ -49,6 +53,7 @@ class MatchTrace:
     gate_stops: int = 0
     contacts: int = 0  # physics steps our robot spent touching another robot or the edge
     detections_s: list[float] = field(default_factory=list)  # kidnap verdicts (match time)
+    reinits: list[tuple[float, float, float]] = field(default_factory=list)  # t, err before, after
     gyro_bias_error_dps: float = math.nan
     wall_s: float = math.nan
 
@@ -111,7 +116,9 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "recover_s": rec,
         "kidnap_t_s": trace.kidnap_t_s,
         "kidnap_detections": kidnaps,
-        "false_reinits": max(0, kidnaps - min(true_hits, 1)),
+        "reinits_outside_kidnap": max(0, kidnaps - min(true_hits, 1)),
+        # A re-initialisation that left the position worse than it found it.
+        "false_reinits": sum(1 for _, b, a in trace.reinits if a > b + FALSE_REINIT_M),
         "vision_fixes": len(fixes),
         "vision_hz": len(fixes) / trace.duration_s,
         "vision_unusable_frac": (len(fixes) - len(usable)) / len(fixes) if fixes else math.nan,

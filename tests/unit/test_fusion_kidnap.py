@@ -70,3 +70,25 @@ def test_ekf_moves_when_kidnapped_but_only_widens_when_pushed() -> None:
 def test_detector_rejects_bad_settings() -> None:
     with pytest.raises(ValueError, match="min_rejects"):
         KidnapDetector(window_s=1.0, min_rejects=1, reject_frac=0.5, spread_m=0.3)
+
+
+def test_a_mirror_cell_streak_is_not_a_kidnapping_but_a_real_jump_is() -> None:
+    c = np.array([3.375, 4.5])
+    det = KidnapDetector(
+        window_s=2.0, min_rejects=6, reject_frac=0.75, spread_m=0.4, min_offset_m=0.45,
+        shift_m=1.0, mirror_center=(3.375, 4.5),
+    )  # fmt: skip
+    rng = np.random.default_rng(2)
+    # The robot drives along +x at 0.5 m/s; the CNN answers with the mirror position.
+    for k in range(40):
+        est = np.array([1.0 + 0.04 * k, 2.0])
+        z = 2 * c - est + rng.normal(0, 0.1, 2)
+        assert det.observe(k * 80 * MS, z - est, False, z) is None
+    # Same motion after a real kidnapping by (2.5, 3.0): the fixes move with the robot.
+    det.reset()
+    out = None
+    for k in range(8):
+        est = np.array([1.0 + 0.04 * k, 2.0])
+        z = est + np.array([2.5, 3.0]) + rng.normal(0, 0.1, 2)
+        out = det.observe(k * 80 * MS, z - est, False, z) or out
+    assert out is not None and out.offset_xy == pytest.approx((2.5, 3.0), abs=0.2)

@@ -93,8 +93,10 @@ def test_detections_outside_the_kidnapping_are_false_reinitialisations() -> None
     tr = trace_with(lambda t: 3.0 if 10.0 <= t < 11.0 else 0.05)
     tr.detections_s = [3.0, 10.6, 15.0]
     tr.ekf_stats = {"kidnaps": 3}
+    tr.reinits = [(3.0, 0.1, 3.1), (10.6, 3.0, 0.2), (15.0, 1.2, 0.3)]
     res = summarize(tr)
     assert res["kidnap_detections"] == 3
-    assert res["false_reinits"] == 2
-    tr.detections_s, tr.ekf_stats = [], {"kidnaps": 0}
+    assert res["reinits_outside_kidnap"] == 2
+    assert res["false_reinits"] == 1  # only the one at 3 s made things worse
+    tr.detections_s, tr.ekf_stats, tr.reinits = [], {"kidnaps": 0}, []
     assert summarize(tr)["false_reinits"] == 0
