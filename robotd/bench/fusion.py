@@ -3,8 +3,10 @@
 Each stage times one input as the daemon delivers it, on a filter that has already run
 for a while (history full, so pruning and bookkeeping are included):
 
-- ``fusion.gyro``: predict 5 ms + gyro update — the 200 Hz path, the one the target is about;
-- ``fusion.odometry``: predict 10 ms + wheel-odometry update (eq. 4-5 inverse inside);
+- ``fusion.gyro``: one 200 Hz gyro sample: predict 5 ms with it as the turn-rate input
+  (the gyro is an input of the motion model, so this is the predict half);
+- ``fusion.odometry``: predict + wheel-odometry update (eq. 4-5 inverse inside): the
+  predict + update the issue's 100 µs target is about;
 - ``fusion.cnn_fix``: predict + gated CNN position update, on time;
 - ``fusion.cnn_fix_late``: a CNN fix captured 100 ms ago: insertion plus the replay of
   the ~30 gyro/odometry events since (history + replay).
