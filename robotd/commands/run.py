@@ -2,8 +2,9 @@
 
 Refuses to start, with one line naming the problem and exit status 78 (EX_CONFIG, which
 the unit's RestartPreventExitStatus= keeps systemd from retrying), when the config
-cannot work on hardware: simulated backends, or ``[vision] method = "cnn"`` with a model
-that is missing or does not match the config. Runtime faults (a camera unplugged, the MCU
+cannot work on hardware: simulated backends, ``[vision] method = "cnn"`` / ``"both"`` with
+a model that is missing or does not match the config, or ``"markers"`` / ``"both"`` without
+a valid marker map (``[markers] map_file``, docs/MARKERS.md). Runtime faults (a camera unplugged, the MCU
 resetting) never end the daemon; they show on the ``health`` topic.
 """
 
@@ -27,27 +28,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_hardware_config(cfg: Config) -> None:
     """Raise ConfigError (one line) if ``cfg`` cannot run the real robot."""
+    method = cfg.vision.method
     sims = [
         f"[{name}] backend = 'sim'"
         for name, section in (("mcu", cfg.mcu), ("camera", cfg.camera), ("imu", cfg.imu))
         if section.backend == "sim"
     ]
+    if method in ("markers", "both") and cfg.markers.camera_backend == "sim":
+        sims.append("[markers] camera_backend = 'sim'")
     if sims:
         raise ConfigError(
             f"robotd run drives hardware but {', '.join(sims)}; pass --config FILE "
             "(systemd/robotd.toml is the example) or use `robotd sim`"
         )
-    if cfg.vision.method in ("markers", "both"):
-        raise ConfigError(
-            f"[vision] method = {cfg.vision.method!r}: the daemon runs the CNN method only "
-            "(markers are evaluated offline with `robotd markers-eval`); use 'cnn' or 'none'"
-        )
-    if cfg.vision.method == "cnn":
+    if method in ("cnn", "both"):
         from robotd.daemon.vision import model_problem
 
         problem = model_problem(cfg)
         if problem is not None:
-            raise ConfigError(f"[vision] method = 'cnn' but {problem}")
+            raise ConfigError(f"[vision] method = {method!r} but {problem}")
+    if method in ("markers", "both"):
+        from robotd.daemon.markers_source import map_problem
+
+        problem = map_problem(cfg)
+        if problem is not None:
+            raise ConfigError(f"[vision] method = {method!r} but {problem}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -8,8 +8,9 @@ one inference late and the filter replays it into its history.
 
 Tasks (each under :class:`~robotd.daemon.supervisor.Supervisor`): ``mcu`` (link,
 odometry, relayed gyro, buttons, status), ``imu`` (direct I2C, when configured),
-``vision`` (camera + CNN), ``control`` (100 Hz wheel commands), ``pose`` (publisher),
-``health`` (health topic, sd_notify STATUS and WATCHDOG), ``commands`` (REP socket).
+``vision`` (camera + CNN), ``markers`` (360 camera + marker localizer, markers_source.py),
+``control`` (100 Hz wheel commands), ``pose`` (publisher), ``health`` (health topic,
+sd_notify STATUS and WATCHDOG), ``commands`` (REP socket).
 A task failure is logged, shown on ``health``, stops the motors, and the task restarts
 with backoff. SIGTERM / SIGINT: the motors stop first, then everything closes.
 """
@@ -34,6 +35,7 @@ from robotd.daemon.feed import MeasurementFeed
 from robotd.daemon.health import Health
 from robotd.daemon.imu import ImuTask
 from robotd.daemon.loops import RateLoop
+from robotd.daemon.markers_source import MarkersTask
 from robotd.daemon.mcu_bridge import McuBridge
 from robotd.daemon.motion import Motion
 from robotd.daemon.sdnotify import SdNotifier
@@ -67,7 +69,12 @@ GIL_SWITCH_INTERVAL_S: Final = 0.001
 HEADING_ONLY_XY_VAR_M2: Final = 1e4
 HEADING_BUTTON_VAR_RAD2: Final = math.radians(1.0) ** 2  # the robot is placed by eye
 # The health component whose "ok" says a restarted task works again (default: its name).
-RECOVERY_COMPONENT: Final = {"vision": "camera", "pose": "publisher", "health": "daemon"}
+RECOVERY_COMPONENT: Final = {
+    "vision": "camera",
+    "markers": "camera360",
+    "pose": "publisher",
+    "health": "daemon",
+}
 
 
 class Daemon:
@@ -100,6 +107,7 @@ class Daemon:
         self.imu = ImuTask(cfg, self)
         self.mcu = McuBridge(cfg, self)
         self.vision = VisionTask(cfg, self)
+        self.markers = MarkersTask(cfg, self)
         self.commands = CommandHandler(self)
         self.pub: Publisher | None = None
         self.cmd: CommandServer | None = None
@@ -136,10 +144,13 @@ class Daemon:
         if self.sim is not None:
             await self.sim.start()
         await self.vision.check_model()  # a missing model degrades health, never stops us
+        await self.markers.check_map()  # likewise a missing or invalid marker map
         sup = self.supervisor
         sup.start("mcu", self.mcu.run)
         sup.start("imu", self.imu.run)
         sup.start("vision", self.vision.run)
+        if self.markers.enabled:  # vision.method markers / both
+            sup.start("markers", self.markers.run)
         sup.start("control", self.motion.run)
         sup.start("pose", self._pose_task, component="publisher")
         sup.start("health", self._health_task, component="daemon")
@@ -188,6 +199,7 @@ class Daemon:
             await self.mcu.send_stop()  # one explicit zero command before the link closes
         await self.supervisor.stop()
         await self.vision.close()
+        await self.markers.close()
         await self.mcu.close()
         await asyncio.to_thread(self.imu.close)
         if self.sim is not None:
@@ -355,6 +367,7 @@ class Daemon:
             "theta": est.theta,
             "source": est.source,
             "status": self.health.status_line(),
+            **self.markers.summary(),
         }
         if self.sim is not None:
             tx, ty, tth = self.sim.pose

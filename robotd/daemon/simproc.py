@@ -8,7 +8,8 @@ another process:
 - child: :class:`robotd.sim.world.World`, the physics thread, the simulated MCU on a pty
   (firmware_iface.sim_mcu) and the :class:`robotd.sim.omni.OmniRenderer`. It writes the
   robot's true pose and turn rate into shared memory continuously and renders a frame into
-  shared memory on request;
+  shared memory on request; and, when ``vision.method`` uses markers, the 360 camera's
+  equirectangular frames in a second thread and shared memory (simpano.PanoramaLink);
 - parent (the daemon's process): the fake MPU6050 on the driver's I2C path, whose true
   turn rate is read from the shared memory at each sample time (``set_motion_fn``), and the
   ``sim`` camera, whose render callable asks the child for the frame at the capture time.
@@ -43,8 +44,14 @@ RENDER_TIMEOUT_S: Final = 2.0
 STATE_FLOATS: Final = 5  # x, y, theta, omega, t_s of the world
 
 
-def _child_main(cfg: Config, seed: int, shm_name: str, render_conn: Any, ctl_conn: Any) -> None:
-    """The child process: world, physics, MCU on a pty, renderer (see the module docstring)."""
+def _child_main(
+    cfg: Config, seed: int, shm_name: str, render_conn: Any, ctl_conn: Any, pano: Any = None
+) -> None:
+    """The child process: world, physics, MCU on a pty, renderer (see the module docstring).
+
+    ``pano``: (shared memory name, pipe end) of the 360 camera, or None.
+    """
+    from robotd.daemon.simpano import serve_panorama
     from robotd.daemon.simrobot import SimRobot
 
     shm = shared_memory.SharedMemory(name=shm_name)
@@ -71,11 +78,20 @@ def _child_main(cfg: Config, seed: int, shm_name: str, render_conn: Any, ctl_con
                     robot.replug_camera()
                 elif what == "mcu":  # a SimulatedMcu fault hook by name: reset, silence, ...
                     getattr(robot.mcu, args[0])(*args[1:])
+                elif what == "hide_markers":
+                    robot.hide_markers(*args)
             stop.set()
             render_conn.close()
 
         thread = threading.Thread(target=control, name="sim-control", daemon=True)
         thread.start()
+        pano_thread = None
+        if pano is not None:
+            pano_thread = threading.Thread(
+                target=serve_panorama, args=(robot.render_equirect, *pano, stop),
+                name="sim-pano", daemon=True,
+            )  # fmt: skip
+            pano_thread.start()
         while not stop.is_set():
             try:
                 if not render_conn.poll(0.1):
@@ -89,6 +105,8 @@ def _child_main(cfg: Config, seed: int, shm_name: str, render_conn: Any, ctl_con
             except Exception as err:
                 render_conn.send(("error", f"{type(err).__name__}: {err}"))
         stop.set()
+        if pano_thread is not None:
+            pano_thread.join(RENDER_TIMEOUT_S)
         asyncio.run(robot.close())
     finally:
         shm.close()
@@ -98,6 +116,7 @@ class SimRobotProcess:
     """The simulated robot in a child process; the same interface as SimRobot."""
 
     def __init__(self, cfg: Config, *, seed: int | None = None) -> None:
+        from robotd.daemon.simpano import PanoramaLink, needs_panorama
         from robotd.sim.fake_mpu6050 import FakeMPU6050
 
         self.cfg = cfg
@@ -120,9 +139,11 @@ class SimRobotProcess:
         ctx = mp.get_context("spawn")
         self._render_conn, child_render = ctx.Pipe()
         self._ctl_conn, child_ctl = ctx.Pipe()
+        self._pano = PanoramaLink(cfg) if needs_panorama(cfg) else None
+        pano_args = self._pano.child_args() if self._pano is not None else None
         self._proc = ctx.Process(
             target=_child_main,
-            args=(cfg, self.seed, self._shm.name, child_render, child_ctl),
+            args=(cfg, self.seed, self._shm.name, child_render, child_ctl, pano_args),
             name="robotd-sim-robot",
             daemon=True,
         )
@@ -152,6 +173,8 @@ class SimRobotProcess:
         self._proc.start()
         for end in self._child_ends:
             end.close()
+        if self._pano is not None:
+            self._pano.started()
         ready = await asyncio.to_thread(self._ctl_conn.poll, START_TIMEOUT_S)
         if not ready:
             raise HardwareError(f"simulated robot did not start within {START_TIMEOUT_S:.0f} s")
@@ -174,6 +197,8 @@ class SimRobotProcess:
                 await asyncio.to_thread(self._proc.join, 2.0)
         self._render_conn.close()
         self._ctl_conn.close()
+        if self._pano is not None:
+            self._pano.close()
         self._truth()
         self._state = None  # drop the views before unmapping the memory under them
         self._image = None
@@ -204,6 +229,22 @@ class SimRobotProcess:
 
         cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
         return open_camera(cam_cfg, render=self.render, realtime=True)
+
+    def render_equirect(self, t_ns: int) -> np.ndarray:
+        """The 360 camera's frame at capture time ``t_ns`` (its grab thread calls this)."""
+        if self._pano is None:
+            raise HardwareError("no simulated 360 camera: vision.method uses no markers")
+        return self._pano.render(t_ns)
+
+    def make_equirect_camera(self) -> Any:
+        """A ``sim`` frame source of the 360 camera, drawn by the child in real time."""
+        from robotd.daemon.simpano import open_panorama_source
+
+        return open_panorama_source(self.cfg, self.render_equirect)
+
+    def hide_markers(self, *ids: int) -> None:
+        """Take these markers off the hall's walls in the child (none: all back)."""
+        self._ctl("hide_markers", *ids)
 
     def _ctl(self, *msg: Any) -> None:
         self._ctl_conn.send(msg)

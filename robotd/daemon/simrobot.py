@@ -9,12 +9,14 @@ It is the hardware side only, faithful at each interface the daemon touches:
   (``"mcu"``);
 - the camera: a ``sim`` frame source whose render callable draws the omni image
   (:class:`robotd.sim.omni.OmniRenderer`) at the world's pose at capture time;
+- the 360-degree camera, when ``vision.method`` uses markers: equirectangular frames of the
+  field's hall and its wall markers (:class:`robotd.daemon.simpano.PanoramaCamera`);
 - the world: :class:`robotd.sim.world.World` stepped by a physics thread at PHYSICS_RATE_HZ
   with the MCU's *actual* motor speeds (wheel slip lives in the world), which also tells
   the fake chip the true turn rate.
 
 Nothing here runs on the event loop. Fault hooks for tests: :meth:`unplug_camera` /
-:meth:`replug_camera`, :meth:`freeze_camera`, ``mcu`` (SimulatedMcu's own: reset,
+:meth:`replug_camera`, :meth:`freeze_camera`, :meth:`hide_markers`, ``mcu`` (SimulatedMcu's own: reset,
 silence, vanish), ``imu_bus`` (the fake chip's error injection).
 """
 
@@ -59,6 +61,9 @@ class SimHardware(Protocol):
     def make_camera(self) -> Any:
         """A frame source of the simulated camera."""
 
+    def make_equirect_camera(self) -> Any:
+        """A frame source of the simulated 360-degree camera (markers)."""
+
     def unplug_camera(self) -> None:
         """Fault: the camera stops delivering."""
 
@@ -100,6 +105,7 @@ class SimRobot:
         # (simproc.py) that reads the truth from shared memory.
         self._state_out = state_out
         self._renderer: Any = None
+        self._pano: Any = None  # simpano.PanoramaCamera when the method uses markers
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -132,6 +138,10 @@ class SimRobot:
             from robotd.sim.omni import OmniRenderer
 
             self._renderer = await asyncio.to_thread(OmniRenderer, self.cfg, self.seed)
+            from robotd.daemon.simpano import PanoramaCamera, needs_panorama
+
+            if needs_panorama(self.cfg):
+                self._pano = await asyncio.to_thread(PanoramaCamera, self.cfg, self.seed)
         self.mcu.start()
         self._thread = threading.Thread(
             target=self._physics, name="robotd-sim-physics", daemon=True
@@ -202,6 +212,27 @@ class SimRobot:
 
         cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
         return open_camera(cam_cfg, render=self.render, realtime=True)
+
+    def render_equirect(self, t_ns: int) -> np.ndarray:
+        """The 360 camera's frame at the world's pose now (its grab thread calls this)."""
+        if self._pano is None:
+            raise HardwareError("SimRobot has no 360 camera: vision.method uses no markers")
+        with self._lock:
+            x, y, th = self.world.pose
+            obstacles = self.world.obstacles
+        image: np.ndarray = self._pano.render(x, y, th, obstacles)
+        return image
+
+    def make_equirect_camera(self) -> Any:
+        """A ``sim`` frame source drawing :meth:`render_equirect` in real time."""
+        from robotd.daemon.simpano import open_panorama_source
+
+        return open_panorama_source(self.cfg, self.render_equirect)
+
+    def hide_markers(self, *ids: int) -> None:
+        """Take these markers off the hall's walls (none: hang them all again)."""
+        if self._pano is not None:
+            self._pano.hide_markers(ids)
 
     def unplug_camera(self) -> None:
         """Make the camera stop delivering (its grab thread sees errors)."""

@@ -32,7 +32,8 @@ MAX_COMMAND_BYTES: Final = 4096
 TOPIC_POSE: Final = b"pose"
 TOPIC_HEALTH: Final = b"health"
 TOPIC_CNN: Final = b"cnn"
-TOPICS: Final = (TOPIC_POSE, TOPIC_HEALTH, TOPIC_CNN)
+TOPIC_MARKERS: Final = b"markers"  # one marker localization per solved 360 frame
+TOPICS: Final = (TOPIC_POSE, TOPIC_HEALTH, TOPIC_CNN, TOPIC_MARKERS)
 
 COMPONENT_STATES: Final = ("ok", "degraded", "failed")
 
