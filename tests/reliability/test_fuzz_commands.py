@@ -180,11 +180,15 @@ async def _pipelined_flood(rig: DaemonRig) -> tuple[int, int]:
         for i in range(PIPELINED):
             bad = b'{"cmd": "goto", "x": "far"}' if i % 2 else b'{"cmd": "status", "x": 1}'
             await dealer.send_multipart([b"", bad])
+            if i % 50 == 49:
+                await asyncio.sleep(0)  # zmq.asyncio sends without suspending: let others run
         with contextlib.suppress(TimeoutError):
             while got < PIPELINED:
                 _empty, raw = await asyncio.wait_for(dealer.recv_multipart(), REPLY_TIMEOUT_S)
                 assert json.loads(raw)["ok"] is False
                 got += 1
+                if got % 50 == 0:
+                    await asyncio.sleep(0)
     finally:
         dealer.close(linger=0)
     return cmd.served + cmd.refused - handled0, got
