@@ -158,7 +158,7 @@ def train_and_export(
     cfg: Any, data: Any, settings: Any, work: Path, out: Path, resume: bool, log: Any
 ) -> dict[str, Any]:
     """Train on ``data``, export the best net to ``out`` with its metadata; the summary dict."""
-    from robotd.training.export import check_export, export_onnx
+    from robotd.training.export import calibrate_covariance, check_export, export_onnx
     from robotd.training.train import train
     from robotd.vision.cnn import resolve_model_path
     from robotd.vision.model_meta import ModelMeta
@@ -190,6 +190,10 @@ def train_and_export(
     path = export_onnx(result.net, meta, resolve_model_path(out))
     diff = check_export(result.net, path)
     log(f"exported {path} (max |p_torch - p_onnxruntime| = {diff:.2e})")
+    floor = None
+    if result.val_set is not None and len(result.val_set) >= 20:
+        floor = calibrate_covariance(path, result.val_set, seed=settings.seed)
+        log(f"covariance floor {floor:.4f} m² (95 % of validation errors in the 95 % ellipse)")
     (work / "summary.json").write_text(json.dumps(trained, indent=1), encoding="utf-8")
     return {
         "out": str(out),
@@ -203,4 +207,5 @@ def train_and_export(
         "parameters": result.parameters,
         "size_kb": round(path.stat().st_size / 1024.0, 1),
         "export_max_abs_diff": diff,
+        "cov_floor_m2": floor,
     }

@@ -23,6 +23,7 @@ from robotd.config import Config
 from robotd.training.batches import wrap_angle
 from robotd.training.data import FrameSet, render_frames
 from robotd.training.evaluate import score
+from robotd.training.export import predict
 from robotd.training.train import TrainSettings
 from robotd.vision.cnn import CnnLocalizer
 
@@ -55,17 +56,7 @@ def score_on_frames(
     theta = wrap_angle(
         frames.theta + math.radians(heading_noise_deg) * rng.normal(size=len(frames))
     )
-    probs = np.concatenate(
-        [
-            loc.run_prepared(
-                np.stack(
-                    [loc.encoding.apply(frames.images[i], float(theta[i])) for i in range(a, b)]
-                ),
-                theta[a:b],
-            )
-            for a, b in ((a, min(a + 256, len(frames))) for a in range(0, len(frames), 256))
-        ]
-    )
+    probs = predict(model, frames.images, theta)
     xy = np.stack([frames.x, frames.y], axis=1)
     return score(probs, xy, loc.meta.grid, loc.to_position).summary()
 

@@ -10,6 +10,7 @@ Needs torch and onnx (extra ``train``).
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -17,6 +18,9 @@ import numpy as np
 import onnx
 import torch
 
+from robotd.config import Config
+from robotd.training.batches import wrap_angle
+from robotd.training.data import FrameSet
 from robotd.training.model import PaperCnn, ProbabilityHead
 from robotd.vision.model_meta import (
     INPUT_HEADING,
@@ -65,6 +69,13 @@ def export_onnx(net: PaperCnn, meta: ModelMeta, path: str | Path) -> Path:
             opset_version=OPSET,
             dynamo=False,
         )
+    write_meta(out, meta)
+    return out
+
+
+def write_meta(path: str | Path, meta: ModelMeta) -> None:
+    """(Re)write the ``robotd`` metadata of an ONNX file in place, checked."""
+    out = Path(path)
     proto = onnx.load(str(out))
     del proto.metadata_props[:]
     entry = proto.metadata_props.add()
@@ -76,7 +87,41 @@ def export_onnx(net: PaperCnn, meta: ModelMeta, path: str | Path) -> Path:
     )
     onnx.checker.check_model(proto)
     onnx.save(proto, str(out))
-    return out
+
+
+def calibrate_covariance(path: str | Path, frames: FrameSet, *, seed: int = 0) -> float:
+    """Fit the model's covariance floor on ``frames`` (validation) and store it; returns it.
+
+    Runs the exported file through the run-time code (heading encoding, onnxruntime) with
+    the training's gyro-like heading noise, so the floor covers what the EKF will see.
+    """
+    from dataclasses import replace
+
+    from robotd.vision.cnn import read_model_meta
+    from robotd.vision.estimate import calibrate_floor
+
+    meta = read_model_meta(Path(path))
+    noise = math.radians(float(meta.trained.get("settings", {}).get("heading_noise_deg", 0.0)))
+    rng = np.random.default_rng(seed)
+    theta = wrap_angle(frames.theta + noise * rng.normal(size=len(frames)))
+    probs = predict(Path(path), frames.images, theta)
+    floor = calibrate_floor(probs, np.stack([frames.x, frames.y], axis=1), meta.grid)
+    write_meta(path, replace(meta, cov_floor_m2=round(floor, 6)))
+    return floor
+
+
+def predict(path: Path, images: np.ndarray, theta: np.ndarray, batch: int = 256) -> np.ndarray:
+    """Probabilities (N, n) of an exported model on pre-processed uint8 images (N, S, S, 3),
+    each encoded with its heading ``theta`` exactly as at run time."""
+    from robotd.vision.cnn import CnnLocalizer
+
+    loc = CnnLocalizer.from_config(Config(), model_path=path, adopt_model=True)
+    out = []
+    for a in range(0, len(images), batch):
+        b = min(a + batch, len(images))
+        enc = np.stack([loc.encoding.apply(images[i], float(theta[i])) for i in range(a, b)])
+        out.append(loc.run_prepared(enc, theta[a:b]))
+    return np.concatenate(out)
 
 
 def check_export(net: PaperCnn, path: str | Path, n: int = 2, seed: int = 0) -> float:

@@ -104,6 +104,7 @@ class TrainResult:
     n_train: int
     n_val: int
     parameters: int
+    val_set: FrameSet | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -321,4 +322,5 @@ def train(
         n_train=len(train_set),
         n_val=len(val_set),
         parameters=parameter_count(net),
+        val_set=val_set,
     )

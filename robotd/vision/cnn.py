@@ -103,7 +103,7 @@ class CnnLocalizer:
         self.meta = meta
         self.preprocessor = preprocessor
         self.encoding = meta.encoding_spec
-        self.to_position = ProbabilityToPosition(meta.grid)
+        self.to_position = ProbabilityToPosition(meta.grid, meta.cov_floor_m2)
         self.min_field_fraction = float(min_field)
         inputs = {i.name: i for i in session.get_inputs()}  # type: ignore[attr-defined]
         if INPUT_IMAGE not in inputs:

@@ -7,6 +7,7 @@ and the run time can refuse a model that does not match the config):
 (``linemark`` / ``none`` / ``derotate`` / ``heading``), ``line_mark_width_px`` and
 ``line_mark_length_px`` (pixels of the ``ip_px`` Ip, the paper's units; the input image
 gets them scaled by input_px / ip_px), ``grid`` (cols, rows, cell_m), ``n_classes``,
+``cov_floor_m2`` (the position covariance floor fitted on validation frames, or null),
 and free-form ``trained`` facts (data seed and size, epochs, accuracy, time).
 """
 
@@ -39,6 +40,7 @@ class ModelMeta:
     grid_cols: int = 9
     grid_rows: int = 12
     cell_m: float = 0.75
+    cov_floor_m2: float | None = None  # None: cell²/12 (robotd.vision.estimate)
     trained: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -97,6 +99,7 @@ class ModelMeta:
                 grid_cols=int(cols),
                 grid_rows=int(rows),
                 cell_m=float(cell_m),
+                cov_floor_m2=None if d.get("cov_floor_m2") is None else float(d["cov_floor_m2"]),
                 trained=dict(d.get("trained") or {}),
             )
         except ModelError:

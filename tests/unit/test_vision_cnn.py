@@ -83,6 +83,21 @@ def test_metadata_round_trip(tmp_path: Path) -> None:
     assert meta.grid.cols == 9 and meta.trained["data"]["data_seed"] == 5
 
 
+def test_metadata_covariance_floor_is_used(tmp_path: Path) -> None:
+    from robotd.training.export import write_meta
+
+    path = make_model(tmp_path)
+    base = CnnLocalizer.from_config(cfg_for(), model_path=path)
+    assert base.to_position.floor_m2 == pytest.approx(0.75**2 / 12)
+    write_meta(path, replace(read_model_meta(path), cov_floor_m2=0.004))
+    loc = CnnLocalizer.from_config(cfg_for(), model_path=path)
+    assert loc.meta.cov_floor_m2 == 0.004 and loc.to_position.floor_m2 == 0.004
+    a = base.infer(omni_like_frame(), 0.5)
+    b = loc.infer(omni_like_frame(), 0.5)
+    assert np.allclose(a.probs, b.probs)
+    assert b.cov == pytest.approx(a.cov - (0.75**2 / 12 - 0.004) * np.eye(2))
+
+
 def test_config_mismatch_is_a_clear_model_error(tmp_path: Path) -> None:
     path = make_model(tmp_path)
     with pytest.raises(ModelError, match="input 64 px"):
@@ -117,3 +132,19 @@ def test_relative_model_paths_resolve_against_the_repo() -> None:
     p = resolve_model_path("models/robotd-cnn.onnx")
     assert p.is_absolute() and p.parts[-2:] == ("models", "robotd-cnn.onnx")
     assert resolve_model_path("/abs/x.onnx") == Path("/abs/x.onnx")
+
+
+def test_calibrate_covariance_writes_the_floor(tmp_path: Path) -> None:
+    from robotd.field import Grid
+    from robotd.training.data import FrameSet
+    from robotd.training.export import calibrate_covariance
+
+    path = make_model(tmp_path)
+    rng = np.random.default_rng(0)
+    n = 40
+    x, y = rng.uniform(0, 6.75, n), rng.uniform(0, 9.0, n)
+    images = rng.integers(0, 255, (n, PX, PX, 3), dtype=np.uint8)
+    frames = FrameSet(images, x, y, rng.uniform(-3, 3, n), Grid().cells_of(x, y), np.ones(n), {})
+    floor = calibrate_covariance(path, frames)
+    meta = read_model_meta(path)
+    assert meta.cov_floor_m2 == pytest.approx(floor, rel=1e-3) and floor > 0

@@ -63,3 +63,28 @@ def test_batch_matches_single_and_normalises() -> None:
 def test_wrong_length_raises() -> None:
     with pytest.raises(ValueError, match="108"):
         ProbabilityToPosition(G).batch(np.ones(10))
+
+
+def test_calibrated_floor_covers_95_percent_and_tracks_noise() -> None:
+    from robotd.vision.estimate import CHI2_2DOF_95, calibrate_floor
+
+    rng = np.random.default_rng(0)
+    n = 2000
+    xy = np.stack([rng.uniform(0, G.width_m, n), rng.uniform(0, G.height_m, n)], axis=1)
+    cells = G.cells_of(xy[:, 0], xy[:, 1])
+    probs = np.zeros((n, G.n_cells))
+    probs[np.arange(n), cells] = 1.0  # certain of the cell: the error is the in-cell offset
+    floor = calibrate_floor(probs, xy, G)
+    conv = ProbabilityToPosition(G, floor_m2=floor)
+    _, est, cov = conv.batch(probs)
+    d = est - xy
+    nees = np.einsum("ni,nij,nj->n", d, np.linalg.inv(cov), d)
+    assert (nees <= CHI2_2DOF_95).mean() == pytest.approx(0.95, abs=0.01)
+    # Uniform offsets in a 0.75 m cell: 95 % within |d| ≈ 0.48 m -> floor ≈ 0.48²/5.99.
+    assert 0.02 < floor < 0.06
+    # Exact positions need (almost) no floor.
+    probs_exact = probs.copy()
+    near = calibrate_floor(probs_exact, np.asarray(G.centers()[cells]), G)
+    assert near < 1e-4
+    with pytest.raises(ValueError, match="floor"):
+        ProbabilityToPosition(G, floor_m2=0.0)
