@@ -169,7 +169,7 @@ class MarkersSection:
         0.01, min=0.0, max=1.0, doc="capture-time uncertainty: adds speed x this to a fix's std"
     )
     reinit_after_rejects: int = opt(
-        5, min=0, max=100, doc="consistent fixes the EKF refused in a row: reset pose; 0 = never"
+        3, min=0, max=100, doc="consistent fixes the EKF refused in a row: reset pose; 0 = never"
     )
 
 
@@ -193,13 +193,15 @@ class FusionSection:
     odo_turn_slip_frac: float = opt(0.1, min=0.0, max=1.0, doc="odometry turn noise per rad/s")
     odo_scale_sigma: float = opt(0.05, min=0.0, max=0.5, doc="initial std of the odometry scales")
     odo_scale_walk_per_sqrt_s: float = opt(0.001, min=0.0, doc="odometry scale random walk")
+    odo_heading_coupling: float = opt(1.0, min=0.0, max=1.0, doc="share of the gain odometry's bias corrections may apply to the heading")
     gyro_sigma_rad_s: float = opt(0.001, min=1e-6, doc="gyro rate noise per sample (MPU6050 at DLPF 42 Hz: 0.0007)")
     gyro_heading_sigma_deg: float = opt(3.0, min=0.01, doc="std of an integrated-gyro heading")
     gyro_heading_jump_deg: float = opt(5.0, min=0.1, doc="gyro heading jump read as a new reference")
-    gyro_bias_sigma_rad_s: float = opt(0.0003, min=0.0, doc="initial std of the gyro bias left after the start-up calibration")
+    gyro_bias_sigma_rad_s: float = opt(0.0001, min=0.0, doc="initial std of the gyro bias left after the start-up calibration")
     gyro_bias_walk_rad_s_per_sqrt_s: float = opt(1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))")
     vision_heading_coupling: float = opt(0.0, min=0.0, max=1.0, doc="share of the gain CNN fixes may apply to heading, gyro bias, turn scale")
     vision_min_p_local: float = opt(0.3, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used")
+    vision_off_grid_m: float = opt(0.15, min=0.0, doc="no CNN fixes while the robot is this far outside the cell grid")
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(0.75, min=0.0, doc="travel over which CNN errors decorrelate")
     vision_decorrelation_s: float = opt(2.0, min=0.01, doc="time over which CNN errors decorrelate at rest")

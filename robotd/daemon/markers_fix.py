@@ -13,8 +13,9 @@ Pure functions and small state, no asyncio (the task is :mod:`robotd.daemon.mark
   believed to the tenth of a millimetre at a time known to a few milliseconds.
 - :class:`RejectStreak`: a marker fix is absolute and good to centimetres; when the EKF's
   gate refuses ``reinit_after_rejects`` of them in a row and they agree with each other
-  (their offset from the filter stays put), the filter is wrong (started on a wrong
-  heading, kidnapped) and the daemon resets the pose to the fix.
+  (each follows from the one before at a speed a robot can have: an opponent pushing it
+  moves it steadily, a misread marker jumps), the filter is wrong (started on a wrong
+  heading, pushed, kidnapped) and the daemon resets the pose to the fix.
 """
 
 from __future__ import annotations
@@ -27,7 +28,11 @@ import numpy as np
 
 from robotd.errors import ConfigError
 
-AGREE_M: Final = 0.10  # rejected fixes whose offsets from the filter differ less: consistent
+# Consecutive refused fixes agree when the second follows from the first at no more than
+# these rates (a robot shoved by another: metres per second, not a teleport), plus slack.
+AGREE_SPEED_M_S: Final = 4.0
+AGREE_TURN_RAD_S: Final = math.radians(360.0)
+AGREE_M: Final = 0.10
 AGREE_RAD: Final = math.radians(3.0)
 
 
@@ -106,24 +111,26 @@ class RejectStreak:
 
     needed: int
     count: int = 0
-    _offset: tuple[float, float, float] | None = field(default=None, repr=False)
+    _last: tuple[int, float, float, float] | None = field(default=None, repr=False)
     resets: int = 0
 
     def accepted(self) -> None:
         """The filter took a fix: no streak."""
         self.count = 0
-        self._offset = None
+        self._last = None
 
-    def rejected(self, fix: tuple[float, float, float], filt: tuple[float, float, float]) -> bool:
-        """A refused fix (x, y, θ) and the filter's pose at its time; True: reset now."""
-        off = (fix[0] - filt[0], fix[1] - filt[1], _wrap(fix[2] - filt[2]))
-        prev = self._offset
-        agrees = prev is not None and (
-            math.hypot(off[0] - prev[0], off[1] - prev[1]) < AGREE_M
-            and abs(_wrap(off[2] - prev[2])) < AGREE_RAD
-        )
-        self.count = self.count + 1 if agrees or prev is None else 1
-        self._offset = off
+    def rejected(self, t_ns: int, x: float, y: float, theta: float) -> bool:
+        """A refused fix (x, y m, θ rad) captured at ``t_ns``; True: reset the pose now."""
+        prev = self._last
+        agrees = False
+        if prev is not None:
+            dt = abs(t_ns - prev[0]) / 1e9
+            agrees = (
+                math.hypot(x - prev[1], y - prev[2]) <= AGREE_SPEED_M_S * dt + AGREE_M
+                and abs(_wrap(theta - prev[3])) <= AGREE_TURN_RAD_S * dt + AGREE_RAD
+            )
+        self.count = self.count + 1 if agrees else 1
+        self._last = (t_ns, x, y, theta)
         if self.needed > 0 and self.count >= self.needed:
             self.resets += 1
             self.accepted()

@@ -306,18 +306,17 @@ class MarkersTask:
         return x, y, theta, cov
 
     def _maybe_reinit(self, t_ns: int, x: float, y: float, theta: float) -> None:
+        if not self.streak.rejected(t_ns, x, y, theta):
+            return
         est = self.daemon.ekf.estimate(t_ns)
-        if self.streak.rejected((x, y, theta), (est.x, est.y, est.theta)):
-            log.warning(
-                "%d marker fixes in a row agree with each other and not with the filter "
-                "(off by %.2f m, %.1f deg): resetting the pose to the markers' fix",
-                self.cfg.markers.reinit_after_rejects, math.hypot(x - est.x, y - est.y),
-                math.degrees(math.remainder(theta - est.theta, math.tau)),
-            )  # fmt: skip
-            self.daemon.health.component("markers").fault("reinits")
-            self.daemon.ekf.set_pose(t_ns, x, y, theta)
-            if self.localizer is not None:
-                self.localizer.reset()
+        log.warning(
+            "%d marker fixes in a row agree with each other and not with the filter "
+            "(off by %.2f m, %.1f deg): resetting the pose to the markers' fix",
+            self.cfg.markers.reinit_after_rejects, math.hypot(x - est.x, y - est.y),
+            math.degrees(math.remainder(theta - est.theta, math.tau)),
+        )  # fmt: skip
+        self.daemon.health.component("markers").fault("reinits")
+        self.daemon.ekf.set_pose(t_ns, x, y, theta)
 
     def _no_fix(self, comp: Any, reason: str, t_ns: int) -> None:
         comp.fault("no_fix")

@@ -23,10 +23,13 @@ silence, vanish), ``imu_bus`` (the fake chip's error injection).
 from __future__ import annotations
 
 import asyncio
+import bisect
 import dataclasses
 import logging
+import math
 import threading
 import time
+from collections import deque
 from typing import Any, Final, Protocol
 
 import numpy as np
@@ -39,6 +42,10 @@ log = logging.getLogger(__name__)
 
 PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly between commands
 GRAVITY_M_S2: Final = 9.80665
+# The world's recent poses by monotonic time, so a camera frame shows the world at its
+# capture time even when the grab thread runs late (a loaded machine deschedules it for
+# tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
+POSE_HISTORY_S: Final = 1.0
 
 
 class SimHardware(Protocol):
@@ -115,6 +122,9 @@ class SimRobot:
         self.steps = 0
         self.frames_rendered = 0
         self.physics_lag_max_s = 0.0
+        self._poses: deque[tuple[int, float, float, float]] = deque(
+            maxlen=int(PHYSICS_RATE_HZ * POSE_HISTORY_S)
+        )
 
     @property
     def mcu_port(self) -> str:
@@ -175,8 +185,9 @@ class SimRobot:
             with self._lock:
                 self.world.step(dt, wheels)
                 _vx, _vy, omega = self.world.velocity
+                x, y, th = self.world.pose
+                self._poses.append((int(now * 1e9), float(x), float(y), float(th)))
                 if self._state_out is not None:
-                    x, y, th = self.world.pose
                     self._state_out[:] = (x, y, th, omega, self.world.t_s)
             self.imu_bus.set_motion(
                 gyro_rad_s=(0.0, 0.0, z_chip * float(omega)),
@@ -213,12 +224,29 @@ class SimRobot:
         cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
         return open_camera(cam_cfg, render=self.render, realtime=True)
 
+    def pose_at(self, t_ns: int) -> tuple[float, float, float]:
+        """Ground truth (x m, y m, θ rad) at monotonic time ``t_ns``, interpolated between
+        physics steps (the oldest or newest one outside the last POSE_HISTORY_S)."""
+        with self._lock:
+            poses = list(self._poses)
+            if not poses:
+                x, y, th = self.world.pose
+                return float(x), float(y), float(th)
+        i = bisect.bisect_left(poses, (t_ns,))
+        if i == 0 or i == len(poses):
+            _t, x, y, th = poses[min(i, len(poses) - 1)]
+            return x, y, th
+        (t0, x0, y0, th0), (t1, x1, y1, th1) = poses[i - 1], poses[i]
+        a = (t_ns - t0) / (t1 - t0) if t1 > t0 else 1.0
+        dth = math.remainder(th1 - th0, math.tau)
+        return x0 + a * (x1 - x0), y0 + a * (y1 - y0), math.remainder(th0 + a * dth, math.tau)
+
     def render_equirect(self, t_ns: int) -> np.ndarray:
-        """The 360 camera's frame at the world's pose now (its grab thread calls this)."""
+        """The 360 camera's frame of the world at capture time ``t_ns`` (the grab thread's)."""
         if self._pano is None:
             raise HardwareError("SimRobot has no 360 camera: vision.method uses no markers")
+        x, y, th = self.pose_at(t_ns)
         with self._lock:
-            x, y, th = self.world.pose
             obstacles = self.world.obstacles
         image: np.ndarray = self._pano.render(x, y, th, obstacles)
         return image

@@ -83,16 +83,24 @@ def truth_error(d: Daemon) -> tuple[float, float]:
 
 
 class Spy:
-    """Records every pose fix the EKF is given (and still gives it)."""
+    """Records every pose fix the EKF is given (and still gives it), with the filter's
+    pose at the fix's capture time right after it."""
 
     def __init__(self, d: Daemon) -> None:
         self.calls: list[tuple[int, str, bool]] = []
+        # (filter - world) at the capture time: position m, heading deg
+        self.errors: list[tuple[float, float]] = []
         real = d.ekf.update_pose
 
         def update_pose(t_ns: int, *args: Any, **kwargs: Any) -> bool:
             ok = real(t_ns, *args, **kwargs)
             source = kwargs.get("source", args[4] if len(args) > 4 else "markers")
             self.calls.append((t_ns, source, ok))
+            if isinstance(d.sim, SimRobot):  # its pose history covers the last second
+                est = d.ekf.estimate(t_ns)
+                wx, wy, wth = d.sim.pose_at(t_ns)
+                dth = math.degrees(math.remainder(est.theta - wth, math.tau))
+                self.errors.append((math.hypot(est.x - wx, est.y - wy), abs(dth)))
             return ok
 
         d.ekf.update_pose = update_pose  # type: ignore[method-assign]
@@ -102,7 +110,8 @@ class Spy:
 
 
 async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() -> None:
-    async with running(sim_config("vision.method=markers")) as d:
+    # no opponents: one that shoves the robot moves the truth away from the goal
+    async with running(sim_config("vision.method=markers", "sim.opponents=0")) as d:
         assert d.pub is not None and d.sim is not None
         sub = d._ctx.socket(zmq.SUB)
         sub.setsockopt(zmq.LINGER, 0)
@@ -117,6 +126,7 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             comp = d.health.component("markers")
             assert comp.state == "ok" and d.health.component("camera360").state == "ok"
             # drive: the goal is reached by the world's truth, on marker fixes + odometry
+            spy = Spy(d)
             x, y, th = d.sim.pose
             goal = (x + 0.8, y - 0.4, th + 0.6)
             cmd_ep = d.cmd.endpoint if d.cmd is not None else ""
@@ -133,7 +143,13 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
                 await asyncio.sleep(0.05)
             tx, ty, _ = d.sim.pose
             assert math.hypot(tx - goal[0], ty - goal[1]) < 0.05
-            assert max(errors) < 0.05, max(errors)  # during the drive, sampled at 20 Hz
+            # the filter at each fix's capture time against the world at that time
+            assert len(spy.errors) >= 3
+            assert max(e for e, _ in spy.errors) < 0.02, spy.errors
+            assert max(h for _, h in spy.errors) < 0.5, spy.errors
+            # now against now, sampled at 20 Hz: includes the odometry feed's reorder wait
+            # (25-150 ms) predicted through at up to 2 m/s and 3 m/s^2
+            assert max(errors) < 0.08, max(errors)
             # the published pose says where it came from
             sources = set()
             for _ in range(200):
@@ -222,3 +238,56 @@ async def test_the_360_camera_from_the_child_process_as_robotd_sim_runs_it(tmp_p
         await until(lambda: comp.state == "degraded", what="markers degraded")
         assert comp.reason is not None and "not enough markers: " in comp.reason
     assert sim._pano is not None and sim._pano.frames >= 3
+
+
+async def test_a_lost_360_camera_holds_the_wheels_until_it_delivers_again() -> None:
+    """DESIGN.md 7 for the marker task: it fails, the supervisor restarts it, the motors
+    hold meanwhile, and motion resumes once the 360 camera delivers frames again."""
+    from robotd.sensors.camera.base import DeviceGoneError
+
+    # no opponents: one shoving the held robot would make this a test of the next one
+    async with running(sim_config("vision.method=markers", "sim.opponents=0")) as d:
+        assert isinstance(d.sim, SimRobot) and d.sim._pano is not None
+        pano = d.sim._pano
+        await until(lambda: d.markers.accepted >= 2 and d.imu.samples > 20, what="fixes")
+        cmd_ep = d.cmd.endpoint if d.cmd is not None else ""
+        assert (await request(cmd_ep, {"cmd": "start"}, context=d._ctx))["ok"]
+        x, y, th = d.sim.pose
+        reply = await request(cmd_ep, {"cmd": "goto", "x": x - 0.6, "y": y, "theta": th},
+                              context=d._ctx)  # fmt: skip
+        assert reply["ok"], reply
+        await until(lambda: max(abs(w) for w in d.motion.last_wheels) > 1.0, what="driving")
+        real = pano.render
+
+        def unplugged(*_args: Any, **_kwargs: Any) -> Any:
+            raise DeviceGoneError("360 camera unplugged (test)")
+
+        pano.render = unplugged
+        try:
+            await until(lambda: "markers" in d.motion.holds, what="the hold")
+            assert not any(d.motion.last_wheels)
+            cam = d.health.component("camera360")
+            assert cam.state == "failed" and "360 camera lost" in (cam.reason or "")
+        finally:
+            pano.render = real
+        await until(lambda: d.motion.goals_reached >= 1, what="the goal after the camera is back")
+        assert d.health.component("markers").restarts >= 1
+        tx, ty, _ = d.sim.pose
+        assert math.hypot(tx - (x - 0.6), ty - y) < 0.05
+
+
+async def test_a_kidnapped_robot_is_found_again_by_the_markers() -> None:
+    """The filter is sure of a pose the robot has left; the fixes it refuses agree with
+    each other, and after markers.reinit_after_rejects of them the pose is reset."""
+    async with running(sim_config("vision.method=markers", "sim.opponents=0")) as d:
+        assert isinstance(d.sim, SimRobot)
+        await until(lambda: d.markers.accepted >= 3, what="fixes")
+        assert truth_error(d)[0] < POSITION_TOL_M
+        accepted = d.markers.accepted
+        with d.sim._lock:  # carried across the field and turned, wheels still
+            d.sim.world.kidnap(1.5, 7.0, -0.8)
+        await until(lambda: d.markers.streak.resets >= 1, what="the reset")
+        assert d.health.component("markers").faults["rejected_fixes"] >= 3
+        await until(lambda: d.markers.accepted > accepted, what="fixes accepted again")
+        pos_err, head_err = truth_error(d)
+        assert pos_err < POSITION_TOL_M and head_err < HEADING_TOL_DEG

@@ -88,23 +88,28 @@ def test_ekf_covariance_adds_motion_and_lifts_floors_keeping_correlation() -> No
     assert np.allclose(moving, moving.T)
 
 
-def test_reject_streak_needs_agreeing_fixes_in_a_row() -> None:
+S = 1_000_000_000  # ns
+
+
+def test_reject_streak_needs_fixes_in_a_row_that_follow_from_each_other() -> None:
     s = RejectStreak(3)
-    filt = (1.0, 1.0, 0.0)
-    assert not s.rejected((3.0, 1.0, 0.5), filt)
-    assert not s.rejected((3.02, 1.0, 0.51), filt)
+    assert not s.rejected(0, 3.0, 1.0, 0.5)
+    assert not s.rejected(S // 3, 3.5, 1.0, 0.6)  # shoved: 1.5 m/s, plausible
     assert s.count == 2
-    # a fix that disagrees with the streak (a different offset) starts a new one
-    assert not s.rejected((1.0, 4.0, 0.5), filt)
+    # a fix 4 m away a third of a second later is no trajectory: a new streak starts there
+    assert not s.rejected(2 * S // 3, 3.5, 5.0, 0.6)
     assert s.count == 1
-    assert not s.rejected((1.0, 4.05, 0.5), filt)
-    assert s.rejected((1.02, 4.0, 0.49), filt)
+    assert not s.rejected(S, 3.5, 5.05, 0.62)
+    assert s.rejected(4 * S // 3, 3.52, 5.1, 0.6)
     assert s.resets == 1 and s.count == 0
-    s.rejected((3.0, 1.0, 0.5), filt)
+    # a heading that spins faster than a robot turns breaks the streak as well
+    s.rejected(2 * S, 1.0, 1.0, 0.0)
+    assert not s.rejected(2 * S + S // 10, 1.0, 1.0, 3.0)
+    assert s.count == 1
     s.accepted()  # an accepted fix ends the streak
     assert s.count == 0
     never = RejectStreak(0)
-    assert not any(never.rejected((5.0, 5.0, 1.0), filt) for _ in range(10))
+    assert not any(never.rejected(i * S, 5.0, 5.0, 1.0) for i in range(10))
 
 
 def test_a_confidently_wrong_filter_refuses_fixes_and_the_streak_resets_it() -> None:
@@ -121,8 +126,7 @@ def test_a_confidently_wrong_filter_refuses_fixes_and_the_streak_resets_it() -> 
         ekf.update_odometry(t_i, 0.0, 0.0, 0.0)
         if ekf.update_pose(t_i, 4.0, 5.0, math.pi / 2, cov, "markers"):
             break
-        est = ekf.estimate(t_i)
-        if streak.rejected((4.0, 5.0, math.pi / 2), (est.x, est.y, est.theta)):
+        if streak.rejected(t_i, 4.0, 5.0, math.pi / 2):
             ekf.set_pose(t_i, 4.0, 5.0, math.pi / 2)
             reset_at = i
             break
