@@ -134,12 +134,24 @@ class PoseEkf(EkfEngine):
 
         Fuses the local mode with its local covariance (:mod:`robotd.fusion.vision`);
         a result whose 3 x 3 neighbourhood holds less than ``vision_min_p_local`` of the
-        probability is not used (counted as rejected). Returns True when accepted.
+        probability is not used (counted as rejected). Nor is one for a frame taken while
+        the filter puts the robot more than ``vision_off_grid_m`` outside the 108-cell
+        grid: the network can only name a cell, so off the grid (on the carpet round the
+        field) every answer is wrong, and often the same wrong answer for seconds.
+        Returns True when accepted.
         """
         fix = self._fixer(probs)
         if fix.p_local < self.params.vision_min_p_local:
             self.stats.count(source, False)
             self.stats.unsure += 1
+            return False
+        e = self.estimate(t_ns) if self._t_ns is not None else None
+        g, margin = self._fixer.grid, self.params.vision_off_grid_m
+        if e is not None and not (
+            -margin <= e.x <= g.width_m + margin and -margin <= e.y <= g.height_m + margin
+        ):
+            self.stats.count(source, False)
+            self.stats.off_grid += 1
             return False
         return self.update_position(t_ns, fix.xy, fix.cov, source)
 

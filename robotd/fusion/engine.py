@@ -31,10 +31,10 @@ GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: 
 # Odometry samples (100 Hz) with not one tick moved before the robot counts as standing:
 # the motors take ~0.1 s to spin down, and a wheel creeping under a tick per sample
 # still turns the robot slowly. The gyro must agree (well under a degree per second).
-ZUPT_MIN_SAMPLES = 10
+ZUPT_MIN_SAMPLES = 5
 ZUPT_MAX_RATE_RAD_S = 0.01
 ZUPT_SIGMA_M_S = 0.005  # at rest: velocity noise (a push while the wheels stand)
-ZUPT_SIGMA_RAD_S = 0.001  # at rest: turn rate noise (0.06 deg/s; motors holding, vibration)
+ZUPT_SIGMA_RAD_S = 0.0005  # at rest: turn rate noise (0.03 deg/s; motors holding, vibration)
 THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
 
 
@@ -121,11 +121,10 @@ class EkfEngine:
         self._vision_damp = np.ones(m.DIM_X)
         self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
         # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
-        # bias-heading correlation that would also rewrite the heading as if the new bias
-        # had always held, which over minutes of a slowly walking bias overcorrects by
-        # degrees. The heading is left to the gyro; the bias is corrected from now on.
+        # bias-heading correlation it also rewrites the heading as if the new bias had held
+        # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.
         self._odo_damp = np.ones(m.DIM_X)
-        self._odo_damp[m.TH] = 0.0
+        self._odo_damp[m.TH] = params.odo_heading_coupling
         self._history = History(int(params.history_s * 1e9), self._snapshot(0))
         self._kidnap = KidnapDetector(
             window_s=params.kidnap_window_s,

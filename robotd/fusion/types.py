@@ -54,6 +54,7 @@ class FusionStats:
     heading_resets: int = 0
     pushes: int = 0  # consistent moderate vision offsets answered by widening P
     unsure: int = 0  # CNN results refused for too little local probability
+    off_grid: int = 0  # CNN results refused because the robot is off the cell grid
     still_updates: int = 0  # odometry samples applied as zero-velocity updates (replays too)
 
     def count(self, source: str, accepted: bool) -> None:
@@ -80,5 +81,6 @@ class FusionStats:
             "heading_resets": self.heading_resets,
             "pushes": self.pushes,
             "unsure": self.unsure,
+            "off_grid": self.off_grid,
             "still_updates": self.still_updates,
         }

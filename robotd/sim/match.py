@@ -41,7 +41,7 @@ import numpy as np
 
 from robotd.config.schema import Config
 from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimiter
-from robotd.field import Grid
+from robotd.field import Grid, field_preset
 from robotd.fusion import PoseEkf
 from robotd.sim.match_report import MatchTrace, summarize, write_plot
 
@@ -57,6 +57,7 @@ TRACK_HEADING_GAIN_1_S = 3.0
 AVOID_RANGE_M = 0.8  # clearance (m, rim to rim) at which the driver starts to steer away
 AVOID_PUSH_M_S = 2.0  # speed away from another robot at contact
 AVOID_LOOKAHEAD_S = 0.4  # steer away from where the other robot will be
+FIELD_PUSH_GAIN_1_S = 2.0  # back into the playing area: m/s per metre outside it
 HOLD_TOLERANCE_M = 0.05  # at a standing reference the driver stops within this...
 HOLD_TOLERANCE_DEG = 2.0  # ...and this, and moves again beyond twice as much
 KIDNAP_MIN_M, KIDNAP_MAX_M = 2.5, 5.0
@@ -215,6 +216,9 @@ class _MatchRig:
         self.grid = Grid()
         self.pending: deque[_Pending] = deque()
         self.holding = False
+        px0, py0, px1, py1 = field_preset(cfg.field.preset).playing_area
+        inset = cfg.sim.robot_radius_m
+        self.keep_in = (px0 + inset, py0 + inset, px1 - inset, py1 - inset)
         self.t_start_ns = T0_NS
         self.trace = MatchTrace(duration_s=duration_s, seed=seed, kidnap_t_s=self.kidnap.t_s)
 
@@ -335,7 +339,7 @@ class _MatchRig:
             self.holding = True
         if self.holding:
             want = FieldVelocity()
-        want = self._avoid(want)
+        want = self._keep_on_field(self._avoid(want), est.x, est.y)
         out = self.gate.apply(t_ns, self.limiter.limit(t_ns, want), est.theta)
         if out.reason is not None:
             self.limiter.reset(t_ns)
@@ -371,6 +375,20 @@ class _MatchRig:
                 vx, vy = vx + towards * nx, vy + towards * ny
             push = AVOID_PUSH_M_S * (1.0 - max(clear, 0.0) / AVOID_RANGE_M)
             vx, vy = vx + push * nx, vy + push * ny
+        return FieldVelocity(vx, vy, want.omega)
+
+    def _keep_on_field(self, want: FieldVelocity, x: float, y: float) -> FieldVelocity:
+        """Stay inside the playing area (by the robot's own estimate), as a player does."""
+        x0, y0, x1, y1 = self.keep_in
+        vx, vy = want.vx, want.vy
+        if x < x0:
+            vx = max(vx, FIELD_PUSH_GAIN_1_S * (x0 - x))
+        elif x > x1:
+            vx = min(vx, -FIELD_PUSH_GAIN_1_S * (x - x1))
+        if y < y0:
+            vy = max(vy, FIELD_PUSH_GAIN_1_S * (y0 - y))
+        elif y > y1:
+            vy = min(vy, -FIELD_PUSH_GAIN_1_S * (y - y1))
         return FieldVelocity(vx, vy, want.omega)
 
     def _capture(self, t_ns: int) -> None:

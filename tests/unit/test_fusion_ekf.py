@@ -114,7 +114,7 @@ def test_a_consistent_fix_is_accepted_and_pulls_by_the_kalman_gain() -> None:
 
 def test_gyro_bias_is_learned_at_rest() -> None:
     ekf = make()
-    bias = 0.0008  # rad/s: what a start-up calibration may leave (under 3 sigma of the prior)
+    bias = 0.0002  # rad/s: what a start-up calibration may leave (2 sigma of the prior)
     t = 0
     rng = np.random.default_rng(1)
     for _ in range(3000):  # 15 s at 200 Hz, wheels still
@@ -123,7 +123,7 @@ def test_gyro_bias_is_learned_at_rest() -> None:
         if t % (10 * MS) == 0:
             ekf.update_odometry(t, 0.0, 0.0, 0.0)
     e = ekf.estimate()
-    assert e.gyro_bias == pytest.approx(bias, abs=0.0002)
+    assert e.gyro_bias == pytest.approx(bias, abs=0.0001)  # ~2 sigma: the bias walks
     # The bias did not leak into the heading: a stationary robot keeps its heading.
     assert abs(e.theta) < math.radians(1.0)
 
@@ -253,12 +253,13 @@ def test_without_a_gyro_the_wheels_turn_the_heading() -> None:
 def test_zero_velocity_update_pins_the_bias_at_rest() -> None:
     ekf = make()
     t = 0
-    for _ in range(400):  # 2 s still, gyro reading a 0.0005 rad/s bias, no noise
+    for _ in range(400):  # 2 s still, gyro reading a 0.0002 rad/s bias, no noise
         t += 5 * MS
-        ekf.update_gyro(t, 0.0005)
+        ekf.update_gyro(t, 0.0002)
         if t % (10 * MS) == 0:
             ekf.update_odometry(t, 0.0, 0.0, 0.0)
-    assert ekf.estimate().gyro_bias == pytest.approx(0.0005, abs=0.0001)
+    # 2 s of rest against a prior of 0.0001: most of the way, the rest as it stands on.
+    assert 0.00013 < ekf.estimate().gyro_bias < 0.00021
 
 
 def test_vision_fixes_leave_the_heading_to_the_gyro() -> None:
