@@ -185,33 +185,71 @@ class FusionSection:
     set_pose_sigma_m: float = opt(0.02, min=0.0001, doc="position std after set_pose")
     set_pose_sigma_deg: float = opt(1.0, min=0.001, doc="heading std after set_pose")
     accel_sigma_m_s2: float = opt(4.0, min=0.01, doc="body acceleration process noise")
-    drift_sigma_m_per_sqrt_m: float = opt(0.02, min=0.0, doc="odometry position drift per sqrt(m) travelled")
+    drift_sigma_m_per_sqrt_m: float = opt(
+        0.02, min=0.0, doc="odometry position drift per sqrt(m) travelled"
+    )
     drift_floor_m_per_sqrt_s: float = opt(0.002, min=0.0, doc="position random walk at rest")
     odo_sigma_m_s: float = opt(0.02, min=1e-5, doc="wheel odometry velocity noise floor")
-    odo_slip_frac: float = opt(0.05, min=0.0, max=1.0, doc="odometry velocity noise per m/s of speed")
+    odo_slip_frac: float = opt(
+        0.05, min=0.0, max=1.0, doc="odometry velocity noise per m/s of speed"
+    )
     odo_sigma_rad_s: float = opt(0.05, min=1e-5, doc="wheel odometry turn rate noise floor")
     odo_turn_slip_frac: float = opt(0.1, min=0.0, max=1.0, doc="odometry turn noise per rad/s")
     odo_scale_sigma: float = opt(0.05, min=0.0, max=0.5, doc="initial std of the odometry scales")
     odo_scale_walk_per_sqrt_s: float = opt(0.001, min=0.0, doc="odometry scale random walk")
-    odo_heading_coupling: float = opt(1.0, min=0.0, max=1.0, doc="share of the gain odometry's bias corrections may apply to the heading")
-    gyro_sigma_rad_s: float = opt(0.001, min=1e-6, doc="gyro rate noise per sample (MPU6050 at DLPF 42 Hz: 0.0007)")
+    odo_heading_coupling: float = opt(
+        1.0,
+        min=0.0,
+        max=1.0,
+        doc="share of the gain odometry's bias corrections may apply to the heading",
+    )
+    gyro_sigma_rad_s: float = opt(
+        0.0007, min=1e-6, doc="gyro rate noise per sample (MPU6050 at DLPF 42 Hz: 0.0007)"
+    )
     gyro_heading_sigma_deg: float = opt(3.0, min=0.01, doc="std of an integrated-gyro heading")
-    gyro_heading_jump_deg: float = opt(5.0, min=0.1, doc="gyro heading jump read as a new reference")
-    gyro_bias_sigma_rad_s: float = opt(0.0001, min=0.0, doc="initial std of the gyro bias left after the start-up calibration")
-    gyro_bias_walk_rad_s_per_sqrt_s: float = opt(1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))")
-    vision_heading_coupling: float = opt(0.0, min=0.0, max=1.0, doc="share of the gain CNN fixes may apply to heading, gyro bias, turn scale")
-    vision_min_p_local: float = opt(0.3, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used")
-    vision_off_grid_m: float = opt(0.15, min=0.0, doc="no CNN fixes while the robot is this far outside the cell grid")
+    gyro_heading_jump_deg: float = opt(
+        5.0, min=0.1, doc="gyro heading jump read as a new reference"
+    )
+    gyro_bias_sigma_rad_s: float = opt(
+        0.0001, min=0.0, doc="initial std of the gyro bias left after the start-up calibration"
+    )
+    gyro_bias_walk_rad_s_per_sqrt_s: float = opt(
+        1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))"
+    )
+    vision_heading_coupling: float = opt(
+        0.0,
+        min=0.0,
+        max=1.0,
+        doc="share of the gain CNN fixes may apply to heading, gyro bias, turn scale",
+    )
+    vision_min_p_local: float = opt(
+        0.3, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used"
+    )
+    vision_off_grid_m: float = opt(
+        0.15, min=0.0, doc="no CNN fixes while the robot is this far outside the cell grid"
+    )
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
-    vision_decorrelation_m: float = opt(0.75, min=0.0, doc="travel over which CNN errors decorrelate")
-    vision_decorrelation_s: float = opt(2.0, min=0.01, doc="time over which CNN errors decorrelate at rest")
+    vision_decorrelation_m: float = opt(
+        0.75, min=0.0, doc="travel over which CNN errors decorrelate"
+    )
+    vision_decorrelation_s: float = opt(
+        2.0, min=0.01, doc="time over which CNN errors decorrelate at rest"
+    )
     vision_max_inflation: float = opt(25.0, min=1.0, doc="cap on the correlated-error R inflation")
     kidnap_window_s: float = opt(2.0, min=0.1, doc="window for the kidnapped-robot test")
-    kidnap_min_rejects: int = opt(6, min=2, doc="rejected fixes in the window before re-initialising")
-    kidnap_reject_frac: float = opt(0.75, min=0.01, max=1.0, doc="share of the recent fixes rejected")
+    kidnap_min_rejects: int = opt(
+        6, min=2, doc="rejected fixes in the window before re-initialising"
+    )
+    kidnap_reject_frac: float = opt(
+        0.75, min=0.01, max=1.0, doc="share of the recent fixes rejected"
+    )
     kidnap_spread_m: float = opt(0.4, min=0.01, doc="rejected fixes must agree within this (MAD)")
-    kidnap_shift_m: float = opt(1.0, min=0.0, doc="consistent offsets this long move the position (kidnapped)")
-    push_min_offset_m: float = opt(0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)")
+    kidnap_shift_m: float = opt(
+        1.0, min=0.0, doc="consistent offsets this long move the position (kidnapped)"
+    )
+    push_min_offset_m: float = opt(
+        0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)"
+    )
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
 
 
