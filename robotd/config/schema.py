@@ -169,7 +169,7 @@ class MarkersSection:
         0.01, min=0.0, max=1.0, doc="capture-time uncertainty: adds speed x this to a fix's std"
     )
     reinit_after_rejects: int = opt(
-        3, min=0, max=100, doc="consistent fixes the EKF refused in a row: reset pose; 0 = never"
+        2, min=0, max=100, doc="consistent fixes the EKF refused in a row: reset pose; 0 = never"
     )
 
 
@@ -283,7 +283,9 @@ class NetSection:
     health_rate_hz: float = opt(const.HEALTH_RATE_HZ, min=0.1, max=100.0)
     # Security (robotd/net/security.py, docs/SECURITY.md): a cmd_endpoint the network can
     # reach needs both keys, else the daemon refuses to start.
-    cmd_curve_key: str = opt("", doc="daemon's CURVE secret certificate (`robotd keys`); empty: off")
+    cmd_curve_key: str = opt(
+        "", doc="daemon's CURVE secret certificate (`robotd keys`); empty: off"
+    )
     cmd_curve_clients: str = opt("", doc="directory of the authorised clients' public *.key files")
 
 
@@ -300,7 +302,9 @@ class SimSection:
     texture_res_m: float = opt(0.02, min=0.005, max=0.1, doc="top-down field texture pixel")
     scene_variants: int = opt(8, min=1, max=64, doc="surroundings/carpet variants to draw from")
     misalign_max_px: float = opt(3.0, min=0.0, max=20.0, doc="random mirror-centre jitter")
-    noise_sigma_max: float = opt(6.0, min=0.0, max=50.0, doc="largest sensor noise std, grey levels")
+    noise_sigma_max: float = opt(
+        6.0, min=0.0, max=50.0, doc="largest sensor noise std, grey levels"
+    )
     people_max: int = opt(6, min=0, max=30, doc="people standing around the field, at most")
     slip_frac: float = opt(0.03, min=0.0, max=0.5, doc="body slower than the wheels by this share")
     traction_accel_m_s2: float = opt(6.0, min=0.1, max=50.0, doc="harder and the wheels spin")

@@ -287,7 +287,8 @@ async def test_a_kidnapped_robot_is_found_again_by_the_markers() -> None:
         with d.sim._lock:  # carried across the field and turned, wheels still
             d.sim.world.kidnap(1.5, 7.0, -0.8)
         await until(lambda: d.markers.streak.resets >= 1, what="the reset")
-        assert d.health.component("markers").faults["rejected_fixes"] >= 3
+        needed = d.cfg.markers.reinit_after_rejects
+        assert d.health.component("markers").faults["rejected_fixes"] >= needed
         await until(lambda: d.markers.accepted > accepted, what="fixes accepted again")
         pos_err, head_err = truth_error(d)
         assert pos_err < POSITION_TOL_M and head_err < HEADING_TOL_DEG
