@@ -87,7 +87,8 @@ def test_udev_rules_name_each_device_and_tag_systemd() -> None:
         assert re.search(r'SUBSYSTEM=="[\w-]+"', ln), ln
         (name,) = re.findall(r'SYMLINK\+="([\w-]+)"', ln)
         names.setdefault(name, []).append(ln)
-    assert set(names) == {"robotd-camera", "robotd-mcu", "robotd-i2c"}
+    assert set(names) == {"robotd-camera", "robotd-camera360", "robotd-mcu", "robotd-i2c"}
+    assert all('GROUP="video"' in ln for ln in names["robotd-camera360"])
     assert all('GROUP="video"' in ln for ln in names["robotd-camera"])
     assert all('GROUP="dialout"' in ln for ln in names["robotd-mcu"])
 
