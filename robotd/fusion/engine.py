@@ -30,9 +30,9 @@ GYRO_STALE_NS = 100_000_000  # no gyro for 0.1 s: the wheels' turn rate turns th
 GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: not a reading
 # Odometry samples (100 Hz) with not one tick moved before the robot counts as standing:
 # the motors take ~0.1 s to spin down, and a wheel creeping under a tick per sample
-# still turns the robot slowly. The gyro must agree (well under a degree per second).
-ZUPT_MIN_SAMPLES = 5
-ZUPT_MAX_RATE_RAD_S = 0.01
+# still turns the robot slowly. The gyro must agree: within its noise of the bias.
+ZUPT_MIN_SAMPLES = 10
+ZUPT_MAX_RATE_RAD_S = 0.003  # ~4 sigma of the MPU6050's noise: a slow spin-down is not rest
 ZUPT_SIGMA_M_S = 0.005  # at rest: velocity noise (a push while the wheels stand)
 ZUPT_SIGMA_RAD_S = 0.0005  # at rest: turn rate noise (0.03 deg/s; motors holding, vibration)
 THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfect gyro
