@@ -238,7 +238,10 @@ class _MatchRig:
             if mid_s is not None and self.gyro.calibrated:
                 self.ekf.update_wheels(T0_NS + round(mid_s * 1e9), np.asarray(self.odo.wheel_rad_s))
                 self.gate.sensor_seen("odometry", t_ns)
+        contacts = getattr(self.world, "contacts", 0)
         self.world.step(PHYSICS_DT_S, np.asarray(self.mcu.omega, dtype=np.float64))
+        if getattr(self.world, "contacts", 0) != contacts:
+            self.trace.contact_t_s.append((t_ns - self.t_start_ns) / 1e9)
         last = self.heading_log[-1][1]
         self.heading_log.append((t_ns, last + self.world.velocity[2] * PHYSICS_DT_S))
         self.clock.advance(PHYSICS_DT_S)

@@ -6,6 +6,9 @@ Definitions (all from the 100 Hz trace of true and estimated pose):
   ``RECOVER_ERR_M`` (the issue's max-error bound) and stayed there ``RECOVER_HOLD_S``;
   ``recover_s`` is its length (None if the filter never recovered);
 - ``rmse_m``, ``max_err_m``: position error outside that window (``rmse_all_m``: with it);
+- ``rmse_away_from_contacts_m``, ``max_err_away_from_contacts_m``: the same, leaving out
+  also the ``CONTACT_AFTER_S`` after every contact with another robot or the carpet's
+  edge (a diagnostic: a shove moves the robot without its wheels knowing);
 - ``heading_rmse_deg``, ``heading_max_err_deg``: over the whole match (a kidnapping
   does not turn the robot);
 - ``reinits_outside_kidnap``: position re-initialisations other than the one that found
@@ -30,6 +33,7 @@ RECOVER_ERR_M = 0.5
 RECOVER_HOLD_S = 1.0
 DETECT_WINDOW_S = 5.0
 FALSE_REINIT_M = 0.1
+CONTACT_AFTER_S = 3.0
 
 
 @dataclass
@@ -54,6 +58,7 @@ class MatchTrace:
     contacts: int = 0  # physics steps our robot spent touching another robot or the edge
     detections_s: list[float] = field(default_factory=list)  # kidnap verdicts (match time)
     reinits: list[tuple[float, float, float]] = field(default_factory=list)  # t, err before, after
+    contact_t_s: list[float] = field(default_factory=list)  # physics steps in contact (match time)
     gyro_bias_error_dps: float = math.nan
     wall_s: float = math.nan
 
@@ -96,6 +101,11 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
     end = trace.kidnap_t_s + (rec if rec is not None else math.inf)
     window = (t >= trace.kidnap_t_s) & (t < end)
     out = ~window
+    # Diagnostic: the same errors away from contacts with other robots (pushes the robot
+    # cannot sense until vision disagrees), i.e. outside [contact, contact + CONTACT_AFTER_S].
+    calm = out.copy()
+    for tc in trace.contact_t_s:
+        calm &= ~((t >= tc) & (t < tc + CONTACT_AFTER_S))
     fixes = trace.fixes
     usable = [f for f in fixes if f[1] is not None]
     rejected = sum(1 for f in usable if f[1] is False)
@@ -111,6 +121,11 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "rmse_m": float(np.sqrt(np.mean(pos[out] ** 2))) if out.any() else math.nan,
         "max_err_m": float(pos[out].max()) if out.any() else math.nan,
         "rmse_all_m": float(np.sqrt(np.mean(pos**2))),
+        "rmse_away_from_contacts_m": float(np.sqrt(np.mean(pos[calm] ** 2)))
+        if calm.any()
+        else math.nan,
+        "max_err_away_from_contacts_m": float(pos[calm].max()) if calm.any() else math.nan,
+        "time_near_contacts_frac": float(1.0 - calm.sum() / max(out.sum(), 1)),
         "heading_rmse_deg": math.degrees(float(np.sqrt(np.mean(dth**2)))),
         "heading_max_err_deg": math.degrees(float(np.abs(dth).max())),
         "recover_s": rec,

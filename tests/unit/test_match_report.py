@@ -100,3 +100,12 @@ def test_detections_outside_the_kidnapping_are_false_reinitialisations() -> None
     assert res["false_reinits"] == 1  # only the one at 3 s made things worse
     tr.detections_s, tr.ekf_stats, tr.reinits = [], {"kidnaps": 0}, []
     assert summarize(tr)["false_reinits"] == 0
+
+
+def test_errors_near_contacts_are_reported_apart() -> None:
+    tr = trace_with(lambda t: 1.2 if 4.0 <= t < 5.0 else 0.05)  # shoved at 4 s
+    tr.contact_t_s = [3.9, 4.0]
+    res = summarize(tr)
+    assert res["max_err_m"] == pytest.approx(1.2)
+    assert res["max_err_away_from_contacts_m"] == pytest.approx(0.05)
+    assert 0.1 < res["time_near_contacts_frac"] < 0.25
