@@ -56,6 +56,7 @@ BACKOFF_MAX_S = 5.0  # robotd.const.MCU_RECONNECT_BACKOFF_MAX_S
 RX_QUEUE_LEN = 1024  # ~2 s of all telemetry; a stalled consumer loses the oldest
 TX_BUFFER_MAX_BYTES = 2048  # ~0.18 s at 115200 baud: beyond that, commands are stale
 CLOSE_WAIT_S = 1.0
+CANCEL_RETRY_S = 0.1  # close(): re-cancel the supervisor this often until it has ended
 
 
 class McuLink:
@@ -134,9 +135,14 @@ class McuLink:
         self.stats.state = LinkState.CLOSED
         self._connected.clear()
         if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            # Python 3.11's asyncio.wait_for can swallow a cancellation that races with
+            # its inner future finishing, and the supervisor would then carry on (a hang
+            # seen about once in six runs of the MCU-reset test): cancel until it ends.
+            while not self._task.done():
+                self._task.cancel()
+                await asyncio.wait({self._task}, timeout=CANCEL_RETRY_S)
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                self._task.result()
         await self._drop_transport()
         with contextlib.suppress(asyncio.QueueFull):
             self._queue.put_nowait(None)  # wakes a consumer blocked in recv()
