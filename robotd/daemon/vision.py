@@ -213,7 +213,9 @@ class VisionTask:
         accepted = False
         if result.usable:
             d.feed.flush(until_ns=frame.t_ns)  # the fix lands in time order, no replay
-            accepted = d.ekf.update_position(frame.t_ns, result.xy, result.cov, "cnn")
+            # update_cnn fuses the local mode with its local covariance; the whole-field
+            # spread of result.cov is too wide to gate a wrong cell (robotd/fusion/vision.py).
+            accepted = d.ekf.update_cnn(frame.t_ns, result.probs, "cnn")
             d.last_cell = (int(result.cell), float(result.p))
         else:
             comp.fault("unusable_frames")
