@@ -21,6 +21,7 @@ direction of motion (clamping wheels one by one would not). Synchronous, takes
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,9 @@ from robotd.kinematics import OmniDrive
 FloatArray = npt.NDArray[np.float64]
 
 REQUIRED_SENSORS = ("gyro", "odometry")
+
+
+GATE_HISTORY_MAX = 1000  # transitions kept for tests and health
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,8 @@ class SafetyGate:
         self._pose_t_ns: int | None = None
         self._pose_sigma_m = math.inf
         self._last_reason: str | None = "not_started"
-        self.history: list[tuple[int, str]] = []
+        # Bounded: a gate that flaps for hours must not grow memory (the soak saw 3 a match).
+        self.history: deque[tuple[int, str]] = deque(maxlen=GATE_HISTORY_MAX)
 
     @classmethod
     def from_config(cls, cfg: Config, drive: OmniDrive | None = None) -> SafetyGate:
