@@ -9,7 +9,7 @@ Gaussian noise (a gyro is never exact).
 
 Reported: cell accuracy (the paper's metric), position error in metres (the sub-cell
 estimate and the arg-max cell centre), how often the prediction is a mirror cell of the
-truth (the paper's symmetry problem), per-cell accuracy (and a heat-map PNG), the
+truth that is not next to it (the paper's symmetry problem), per-cell accuracy (and a heat-map PNG), the
 normalised estimation error squared of the covariance (≈ 2 when it is honest in 2-D),
 and the run time per frame. torch-free.
 """
@@ -97,9 +97,11 @@ def score(
     tr, tc = np.divmod(true, grid.cols)
     pr, pc = np.divmod(cells, grid.cols)
     neighbour = (np.abs(tr - pr) <= 1) & (np.abs(tc - pc) <= 1)
+    # A mirror cell next to the true one (rows 5/6, column 4) is an ordinary border miss,
+    # not the symmetry problem: count only predictions in a mirror cell farther away.
     mirror = {"x": 0, "y": 0, "xy": 0}
-    for t, c in zip(true, cells, strict=True):
-        if t == c:
+    for t, c, near in zip(true, cells, neighbour, strict=True):
+        if near:
             continue
         for key, m in grid.mirror_cells(int(t)).items():
             if m == c:

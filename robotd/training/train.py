@@ -238,6 +238,8 @@ def train(
         elapsed = ck["elapsed"]
         rng.bit_generator.state = ck["rng"]
         log(f"resumed from {ckpt_path} after epoch {len(history)}")
+    elif (out / LOG).exists():
+        (out / LOG).unlink()  # a fresh run starts a fresh log
     noise = math.radians(settings.heading_noise_deg)
     stopped = "max_epochs"
     log(

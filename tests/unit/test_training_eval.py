@@ -95,8 +95,12 @@ def test_score_perfect_and_mirrored() -> None:
     mirrored = np.array([G.mirror_cells(int(c))["xy"] for c in true])
     bad = score(one_hot(mirrored), xy, G)
     off_centre = mirrored != true
+    tr, tc = np.divmod(true, G.cols)
+    mr, mc = np.divmod(mirrored, G.cols)
+    far = (np.abs(tr - mr) > 1) | (np.abs(tc - mc) > 1)  # next-door mirrors are border misses
+    assert 0 < (off_centre & ~far).sum() < 20
     assert bad.accuracy == pytest.approx(1 - off_centre.mean())
-    assert bad.mirror_confusion["xy"] == pytest.approx(off_centre.mean())
+    assert bad.mirror_confusion["xy"] == pytest.approx(far.mean())
     assert bad.mean_error_m > 2.0
     s = bad.summary()
     assert {"accuracy", "mean_error_m", "n"} <= set(s) and s["n"] == 300
