@@ -72,7 +72,8 @@ async def test_the_simulated_robot_is_shown_driven_and_stopped_from_the_page(
     sim_monitor: tuple[str, processes.RobotdProcess], page: Any
 ) -> None:
     url, sim = sim_monitor
-    await open_page(page, url)
+    async with processes.tool_startup():  # the first page load starts Chromium's renderer
+        await open_page(page, url)
     card = page.locator(".robot[data-link=r0]")
     try:
         await card.locator(".state").filter(has_text="online").wait_for(timeout=SIM_READY_S * 1000)
