@@ -106,7 +106,8 @@ def run_ablation(
     budget = (
         f"{len(data)} frames (data seed {args.data_seed}, 90/10 split), input "
         f"{base.input_px} px, at most {base.max_epochs} epochs / {base.max_minutes:g} min each, "
-        f"batch {base.batch_size}, lr {base.lr:g}, train heading noise "
+        f"batch {base.batch_size}, lr {base.lr:g} ({base.schedule}), soft labels "
+        f"σ {base.label_sigma_m:g} m, train heading noise "
         f"{base.heading_noise_deg:g}°; held-out {args.eval_frames} frames seed "
         f"{args.eval_seed}, heading noise {EVAL_HEADING_NOISE_DEG:g}°"
     )
