@@ -6,8 +6,9 @@ the model's heading encoding, onnxruntime, probability -> position). Prints accu
 position error, mirror-cell confusion and calibration; with --json one JSON object is
 the last line. ``--heatmap FILE.png`` writes the per-cell accuracy over the field.
 
-The seed must not be the model's training data seed (recorded in its metadata): the
-point is frames the network has never seen.
+The scenes of seed S come from ``default_rng(S)``, a stream no training chunk used (chunk
+k of data seed D draws from ``default_rng([D, k])``); a seed equal to one of the training
+renderer seeds (recorded via the metadata) is refused, since it would repeat the venues.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate and report; exit 0 (the numbers are the result, not a pass/fail)."""
     from dataclasses import replace
 
+    from robotd.training.data import chunk_seed
     from robotd.training.evaluate import evaluate_model, heatmap_png
     from robotd.vision.cnn import CnnLocalizer
 
@@ -55,12 +57,17 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         cfg = replace(cfg, vision=replace(cfg.vision, intra_op_threads=args.threads))
     loc = CnnLocalizer.from_config(cfg, model_path=args.model, adopt_model=True)
-    data_seed = (loc.meta.trained.get("data") or {}).get("data_seed")
-    if data_seed is not None and int(data_seed) == args.seed:
-        raise ConfigError(
-            f"--seed {args.seed} is the model's training data seed; pick another to evaluate "
-            f"on unseen frames"
-        )
+    data = loc.meta.trained.get("data") or {}
+    if data.get("data_seed") is not None:
+        # Training chunk k used scenes from default_rng([data_seed, k]) and a renderer seeded
+        # chunk_seed(data_seed, k); eval seed S uses default_rng(S) and renderer seed S, so
+        # only S equal to a chunk's renderer seed would show the network a venue it knows.
+        used = {chunk_seed(int(data["data_seed"]), k) for k in range(int(data.get("chunks", 1)))}
+        if args.seed in used:
+            raise ConfigError(
+                f"--seed {args.seed} is a renderer seed of the model's training data; pick "
+                f"another to evaluate on unseen frames"
+            )
     report = evaluate_model(
         cfg,
         loc,

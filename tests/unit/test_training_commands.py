@@ -59,7 +59,11 @@ def test_eval_json_last_line(tiny_model: tuple[Path, Path], capsys, tmp_path: Pa
     assert result["encoding"] == "lm10x80" and heat.exists()
 
 
-def test_eval_refuses_the_training_seed(tiny_model: tuple[Path, Path], capsys) -> None:
+def test_eval_refuses_only_a_training_renderer_seed(tiny_model: tuple[Path, Path], capsys) -> None:
+    from robotd.training.data import chunk_seed
+
     out, _ = tiny_model
-    assert main(["eval", "--model", str(out), "--sim", "4", "--seed", "3"]) == 78
-    assert "training data seed" in capsys.readouterr().err
+    assert main(["eval", "--model", str(out), "--sim", "4", "--seed", str(chunk_seed(3, 0))]) == 78
+    assert "renderer seed of the model's training data" in capsys.readouterr().err
+    # The data seed itself names other streams (default_rng(3) vs default_rng([3, k])).
+    assert main(["eval", "--model", str(out), "--sim", "4", "--seed", "3"]) == 0
