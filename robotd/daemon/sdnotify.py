@@ -16,12 +16,13 @@ import logging
 import os
 import socket
 from collections.abc import Mapping
-from types import TracebackType
+
+from robotd.resource import ClosingContext
 
 log = logging.getLogger(__name__)
 
 
-class SdNotifier:
+class SdNotifier(ClosingContext):
     """Sends notify messages to ``$NOTIFY_SOCKET`` (a path, or ``@name`` = abstract)."""
 
     def __init__(self, env: Mapping[str, str] | None = None) -> None:
@@ -91,17 +92,6 @@ class SdNotifier:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> SdNotifier:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _watchdog_usec(env: Mapping[str, str]) -> int | None:

@@ -20,7 +20,6 @@ import asyncio
 import json
 import logging
 from collections.abc import Awaitable, Callable
-from types import TracebackType
 from typing import Any, Final
 
 import zmq
@@ -37,6 +36,7 @@ from robotd.net.schema import (
     parse_command,
 )
 from robotd.net.security import ClientCurve, CommandSecurity
+from robotd.resource import ClosingContext
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +49,7 @@ LINGER_MS: Final = 0
 Handler = Callable[[Command], Awaitable[dict[str, Any]]]
 
 
-class CommandServer:
+class CommandServer(ClosingContext):
     """Serves commands on a bound REP socket until :meth:`close`.
 
     ``handler(command)`` returns the reply's extra fields (``ok`` is added); it raises
@@ -163,17 +163,6 @@ class CommandServer:
     def _close_all(self) -> None:
         self._sock.close(linger=LINGER_MS)
         self.security.close()
-
-    def __enter__(self) -> CommandServer:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _split_envelope(frames: list[bytes]) -> tuple[list[bytes] | None, list[bytes]]:

@@ -9,7 +9,6 @@ multipart message and would separate topics from payloads.
 from __future__ import annotations
 
 import time
-from types import TracebackType
 from typing import Any, Final
 
 import zmq
@@ -17,6 +16,7 @@ import zmq.asyncio
 
 from robotd.errors import ConfigError
 from robotd.net.schema import encode
+from robotd.resource import ClosingContext
 
 # About 10 s of poses at 100 Hz queued per subscriber before PUB starts dropping.
 PUB_SNDHWM: Final = 1000
@@ -24,7 +24,7 @@ PUB_SNDHWM: Final = 1000
 LINGER_MS: Final = 0
 
 
-class Publisher:
+class Publisher(ClosingContext):
     """Publishes JSON payloads on one bound PUB socket.
 
     ``endpoint`` is a ZeroMQ endpoint to bind (``tcp://*:5556``; ``tcp://127.0.0.1:0``
@@ -73,14 +73,3 @@ class Publisher:
         if not self._closed:
             self._closed = True
             self._sock.close(linger=LINGER_MS)
-
-    def __enter__(self) -> Publisher:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from robotd.errors import HardwareError, RobotdError, SensorTimeoutError
+from robotd.resource import StartedContext
 from robotd.sensors._handoff import Notifier
 from robotd.sensors.clock import MONOTONIC, Clock, wait_on
 
@@ -63,7 +64,7 @@ class CameraFormatError(HardwareError):
     """The camera refuses the requested pixel format, resolution or frame rate."""
 
 
-class FrameSource:
+class FrameSource(StartedContext):
     """Base of the camera backends. A context manager (sync or async); ``close`` idempotent."""
 
     name = "base"
@@ -142,20 +143,6 @@ class FrameSource:
                     "camera %s: grab thread still blocked after %.0f s", self.name, JOIN_TIMEOUT_S
                 )
         self._notifier.notify()
-
-    def __enter__(self) -> FrameSource:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    async def __aenter__(self) -> FrameSource:
-        self.start()
-        return self
-
-    async def __aexit__(self, *exc: Any) -> None:
-        await asyncio.to_thread(self.close)  # the join may wait for a blocked read
 
     # --- the grab thread --------------------------------------------------------------------
     def _run(self) -> None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from robotd.errors import SensorTimeoutError
+from robotd.resource import StartedContext
 from robotd.sensors._handoff import Notifier
 from robotd.sensors.clock import MONOTONIC, Clock
 from robotd.sensors.imu.calibration import BiasCalibrator, CalibrationResult
@@ -49,7 +50,7 @@ class GyroSample:
     temp_c: float | None = None
 
 
-class ImuSource:
+class ImuSource(StartedContext):
     """Base of the IMU backends: calibration, heading, delivery, stats. A context manager."""
 
     backend = "base"
@@ -268,17 +269,3 @@ class ImuSource:
         """Stop; idempotent. Waiting consumers get SensorTimeoutError at their timeout."""
         self._closed = True
         self._notifier.notify()
-
-    def __enter__(self) -> ImuSource:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    async def __aenter__(self) -> ImuSource:
-        self.start()
-        return self
-
-    async def __aexit__(self, *exc: Any) -> None:
-        await asyncio.to_thread(self.close)  # joining a backend thread must not block the loop
