@@ -28,7 +28,6 @@ import logging
 import random
 import time
 from collections.abc import AsyncIterator
-from typing import Any
 
 from firmware_iface import codec
 from firmware_iface import messages as m
@@ -41,6 +40,7 @@ from firmware_iface.errors import (
     VersionError,
     VersionMismatchError,
 )
+from firmware_iface.link_rx import ReplyWaiters, RxQueue
 from firmware_iface.link_stats import LinkState, LinkStats
 from firmware_iface.transport import LinkProtocol, TransportFactory, open_serial
 from robotd.errors import HardwareError
@@ -99,13 +99,13 @@ class McuLink:
         self._version = version
         self._decoder = codec.FrameDecoder(version=version, on_error=self._on_error)
         self._encoder = codec.FrameEncoder(version=version)
-        self._queue: asyncio.Queue[m.Message | None] = asyncio.Queue(maxsize=rx_queue_len)
+        self._rx = RxQueue(rx_queue_len)
         self._transport: asyncio.Transport | None = None
         self._proto: LinkProtocol | None = None
         self._task: asyncio.Task[None] | None = None
         self._connected = asyncio.Event()
         self._closed = False
-        self._waiters: dict[tuple[type[m.Message], int | None], asyncio.Future[m.Message]] = {}
+        self._replies = ReplyWaiters()
         self._ping_sent: dict[int, int] = {}
         self._last_rx_ns = 0
         self._rebooted = False
@@ -144,8 +144,7 @@ class McuLink:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 self._task.result()
         await self._drop_transport()
-        with contextlib.suppress(asyncio.QueueFull):
-            self._queue.put_nowait(None)  # wakes a consumer blocked in recv()
+        self._rx.close()  # wakes a consumer blocked in recv()
 
     @property
     def connected(self) -> bool:
@@ -192,38 +191,18 @@ class McuLink:
 
     async def recv(self, timeout_s: float | None = None) -> m.Message:
         """The next MCU message. Raises TimeoutError, or LinkDownError once closed."""
-        msg = await asyncio.wait_for(self._queue.get(), timeout_s)
-        if msg is None:
-            self._queue.put_nowait(None)  # keep waking other consumers
-            raise LinkDownError("MCU link closed")
-        return msg
+        return await self._rx.get(timeout_s)
 
     def recv_nowait(self) -> m.Message | None:
         """The next queued MCU message, or None when none is waiting (never blocks)."""
-        try:
-            msg = self._queue.get_nowait()
-        except asyncio.QueueEmpty:
-            return None
-        if msg is None:
-            self._queue.put_nowait(None)
-        return msg
+        return self._rx.get_nowait()
 
     def drain(self) -> list[m.Message]:
         """Every queued MCU message, oldest first (for a consumer that polls per tick)."""
-        out = []
-        while (msg := self.recv_nowait()) is not None:
-            out.append(msg)
-        return out
+        return self._rx.drain()
 
     def __aiter__(self) -> AsyncIterator[m.Message]:
-        return self._iterate()
-
-    async def _iterate(self) -> AsyncIterator[m.Message]:
-        while True:
-            try:
-                yield await self.recv()
-            except LinkDownError:
-                return
+        return self._rx.iterate()
 
     async def ping(self, timeout_s: float = HANDSHAKE_TIMEOUT_S) -> float:
         """One HEARTBEAT round trip now; returns the RTT in seconds.
@@ -329,13 +308,9 @@ class McuLink:
         key: int | None,
         timeout_s: float | None = None,
     ) -> m.Message:
-        fut: asyncio.Future[m.Message] = asyncio.get_running_loop().create_future()
-        self._waiters[(reply, key)] = fut
-        try:
+        with self._replies.expect(reply, key) as fut:
             self._write(msg)
             return await asyncio.wait_for(fut, timeout_s or self.handshake_timeout_s)
-        finally:
-            self._waiters.pop((reply, key), None)
 
     async def _connected_loop(self, proto: LinkProtocol) -> None:
         while not proto.lost.is_set():
@@ -366,8 +341,7 @@ class McuLink:
     async def _drop_transport(self) -> None:
         t, proto = self._transport, self._proto
         self._transport = self._proto = None
-        for fut in self._waiters.values():
-            fut.cancel()
+        self._replies.cancel_all()
         if t is None:
             return
         t.close()
@@ -404,7 +378,7 @@ class McuLink:
         self.stats.lost_frames += self._decoder.lost_frames - lost_before
 
     def _dispatch(self, msg: m.Message, now_ns: int) -> None:
-        key: Any = None
+        key: int | None = None
         if isinstance(msg, m.Identity):
             key = msg.nonce
             if msg.nonce == 0 and self.connected:
@@ -418,10 +392,6 @@ class McuLink:
             if sent is not None:
                 sample = self.clock.add_round_trip(sent, now_ns, msg.mcu_time_us)
                 self.stats.add_rtt(sample.rtt_ns / 1e6)
-        fut = self._waiters.get((type(msg), key))
-        if fut is not None and not fut.done():
-            fut.set_result(msg)
-        if self._queue.full():
-            self._queue.get_nowait()
+        self._replies.resolve(msg, key)
+        if self._rx.put(msg):
             self.stats.rx_queue_dropped += 1
-        self._queue.put_nowait(msg)
