@@ -33,6 +33,7 @@ import ipaddress
 import logging
 import os
 import stat
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
@@ -62,6 +63,11 @@ HOW_TO: Final = (
     '"DIR/server.key_secret" and cmd_curve_clients = "DIR/clients", '
     'or bind cmd_endpoint to loopback ("tcp://127.0.0.1:5557")'
 )
+CLIENT_HOW_TO: Final = (
+    "`robotd keys --dir DIR --client NAME` on the robot makes both: DIR/server.key is the "
+    "robot's public key, DIR/NAME.key_secret this client's key pair (copy them here)"
+)
+Z85_KEY_CHARS: Final = 40  # a 32-byte CURVE key in Z85 text (RFC 32)
 
 
 def endpoint_is_local(endpoint: str) -> bool:
@@ -95,22 +101,46 @@ def _is_world_readable(path: Path) -> bool:
     return bool(path.stat().st_mode & stat.S_IROTH)
 
 
-def _load_certificate(path: Path, *, secret: bool, what: str) -> tuple[bytes, bytes | None]:
-    """(public, secret) keys of a pyzmq certificate file; ConfigError naming ``what``."""
+def _load_certificate(
+    path: Path, *, secret: bool, what: str, how_to: str = HOW_TO
+) -> tuple[bytes, bytes | None]:
+    """(public, secret) keys of a pyzmq certificate file; ConfigError naming ``what``.
+
+    ``how_to`` ends the message for a missing file (where the keys come from).
+    """
     from zmq.auth import load_certificate
 
     if not path.is_file():
-        raise ConfigError(f"{what} = {str(path)!r}: no such file; {HOW_TO}")
+        raise ConfigError(f"{what} = {str(path)!r}: no such file; {how_to}")
     try:
         public, secret_key = load_certificate(path)
     except (OSError, ValueError) as err:
         raise ConfigError(f"{what} = {str(path)!r}: not a CURVE certificate ({err})") from err
+    # libzmq would only refuse a malformed key at setsockopt, as a bare "Invalid argument".
+    for key in (public, secret_key):
+        if key is not None and not _is_z85_key(key):
+            raise ConfigError(
+                f"{what} = {str(path)!r}: not a CURVE certificate (a key must be "
+                f"{Z85_KEY_CHARS} Z85 characters); make it again with `robotd keys`"
+            )
     if secret and secret_key is None:
         raise ConfigError(
             f"{what} = {str(path)!r} holds no secret key: point it at the "
             f"{SECRET_SUFFIX} file `robotd keys` made, not the public {PUBLIC_SUFFIX}"
         )
     return public, secret_key
+
+
+def _is_z85_key(key: bytes) -> bool:
+    from zmq.utils import z85
+
+    if len(key) != Z85_KEY_CHARS:
+        return False
+    try:
+        z85.decode(key)
+    except (ValueError, KeyError, struct.error):  # bad length, bad character, out of range
+        return False
+    return True
 
 
 def load_client_keys(directory: Path) -> dict[bytes, str]:
@@ -284,14 +314,22 @@ class ClientCurve:
 
     @classmethod
     def from_files(
-        cls, server_public_file: str | os.PathLike[str], client_secret_file: str | os.PathLike[str]
+        cls,
+        server_public_file: str | os.PathLike[str],
+        client_secret_file: str | os.PathLike[str],
+        *,
+        server_what: str = "server public key",
+        client_what: str = "client secret key",
     ) -> ClientCurve:
-        """Load both files; ConfigError naming the file that is wrong."""
+        """Load both files; ConfigError naming the file that is wrong.
+
+        ``server_what`` / ``client_what`` name the files in errors (e.g. a CLI option).
+        """
         server_public, _ = _load_certificate(
-            Path(server_public_file), secret=False, what="server public key"
+            Path(server_public_file), secret=False, what=server_what, how_to=CLIENT_HOW_TO
         )
         public, secret = _load_certificate(
-            Path(client_secret_file), secret=True, what="client secret key"
+            Path(client_secret_file), secret=True, what=client_what, how_to=CLIENT_HOW_TO
         )
         assert secret is not None
         return cls(server_public, public, secret)
