@@ -4,6 +4,12 @@
 
 Each ``--connect`` is a robot's pose stream (its PUB). Its command socket is the n-th
 ``--command`` if given, else the same host at port + 1 (the defaults 5556 -> 5557).
+
+A robot whose command socket uses CURVE (``[net] cmd_curve_key``, docs/SECURITY.md) is
+commanded with this monitor's key pair, ``--curve-client-key NAME.key_secret`` (made on
+the robot by ``robotd keys --client NAME``), and the n-th ``--curve-server-key`` (that
+robot's ``server.key``; an empty value: the n-th robot without CURVE). The pose stream
+needs no keys: the PUB is read-only.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from robotd.monitor.links import COMMAND_TIMEOUT_S, STATUS_POLL_PERIOD_S
 from robotd.monitor.maps import MAP_PRESETS, ROOM_PRESET, marker_room_map
 from robotd.monitor.messages import check_connect_endpoint, derive_command_endpoint
 from robotd.monitor.server import MonitorServer
+from robotd.net.security import ClientCurve
 
 DEFAULT_PORT = 8080
 
@@ -36,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--command",
+        # not dest "command": cli.py keeps the subcommand's name there (error prefixes)
+        dest="command_endpoints",
         action="append",
         default=[],
         metavar="tcp://HOST:PORT",
@@ -71,7 +80,54 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"ask each robot for its status this often (default {STATUS_POLL_PERIOD_S:g} s)",
     )
+    parser.add_argument(
+        "--curve-client-key",
+        metavar="FILE",
+        help="this monitor's CURVE key pair (NAME.key_secret from `robotd keys --client NAME`)",
+    )
+    parser.add_argument(
+        "--curve-server-key",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="the n-th robot's CURVE public key (its server.key; '' = that robot without CURVE)",
+    )
     add_config_arguments(parser)
+
+
+def curves_from_args(
+    client_key: str | None, server_keys: list[str], n_robots: int
+) -> list[ClientCurve | None]:
+    """The CURVE keys of each robot's command socket (None: plain), in --connect order.
+
+    Raises ConfigError (one line, what to do) when the options do not go together or a
+    key file is missing or is not a key of the right kind.
+    """
+    if len(server_keys) > n_robots:
+        raise ConfigError(
+            f"{len(server_keys)} --curve-server-key for {n_robots} --connect; give at most "
+            "one per robot, in the same order"
+        )
+    if client_key is None:
+        if any(server_keys):
+            raise ConfigError("--curve-server-key needs --curve-client-key (this monitor's keys)")
+        return []
+    if not any(server_keys):
+        raise ConfigError(
+            "--curve-client-key needs the robot's public key: --curve-server-key FILE "
+            "(its server.key from `robotd keys`)"
+        )
+    return [
+        ClientCurve.from_files(
+            key,
+            client_key,
+            server_what="--curve-server-key",
+            client_what="--curve-client-key",
+        )
+        if key
+        else None
+        for key in server_keys
+    ]
 
 
 def robots_from_args(connect: list[str], command: list[str]) -> list[tuple[str, str]]:
@@ -102,7 +158,11 @@ async def _serve(server: MonitorServer) -> None:
     async with server:
         print(f"robotd monitor: serving {server.url} (Ctrl-C to stop)", flush=True)
         for link in server.links.values():
-            print(f"  robot {link.link_id}: pose {link.pub_endpoint}, commands {link.cmd_endpoint}")
+            curve = " (CURVE)" if link.curve is not None else ""
+            print(
+                f"  robot {link.link_id}: pose {link.pub_endpoint}, "
+                f"commands {link.cmd_endpoint}{curve}"
+            )
         if server.host not in ("127.0.0.1", "localhost", "::1"):
             print(
                 "  warning: the page is reachable from the network and can drive the robots",
@@ -117,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=cfg.log.level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    robots = robots_from_args(args.connect, args.command)
+    robots = robots_from_args(args.connect, args.command_endpoints)
+    curves = curves_from_args(args.curve_client_key, args.curve_server_key, len(robots))
     preset = args.map or cfg.field.preset
     if not 0 <= args.port < 65536:
         raise ConfigError(f"--port {args.port} is outside 0..65535")
@@ -137,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         command_timeout_s=args.command_timeout,
         status_poll_s=args.status_period,
+        curves=curves,
     )
     asyncio.run(_serve(server))
     return 0

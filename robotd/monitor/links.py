@@ -32,6 +32,7 @@ from robotd.monitor.messages import (
     check_reply,
     decode_json,
 )
+from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
 
@@ -61,14 +62,22 @@ class CommandClient:
     ``request`` returns the daemon's reply (``{"ok": true, ...}`` or ``{"ok": false,
     "error": ...}``) and raises RobotUnreachableError when there is no valid reply within
     ``timeout_s`` seconds. Requests are serialised so that start-then-stop arrive in order.
+    ``curve``: this monitor's keys for a robot whose command socket uses CURVE
+    (docs/SECURITY.md); such a robot never answers a request without them.
     """
 
     def __init__(
-        self, endpoint: str, *, ctx: zmq.asyncio.Context, timeout_s: float = COMMAND_TIMEOUT_S
+        self,
+        endpoint: str,
+        *,
+        ctx: zmq.asyncio.Context,
+        timeout_s: float = COMMAND_TIMEOUT_S,
+        curve: ClientCurve | None = None,
     ) -> None:
         check_connect_endpoint(endpoint)
         self.endpoint = endpoint
         self.timeout_s = timeout_s
+        self.curve = curve
         self._ctx = ctx
         self._lock = asyncio.Lock()
         self.n_sent = 0
@@ -81,6 +90,8 @@ class CommandClient:
             sock = self._ctx.socket(zmq.REQ)
             sock.setsockopt(zmq.LINGER, 0)  # an unanswered request must not hold up exit
             try:
+                if self.curve is not None:
+                    self.curve.apply(sock)
                 sock.connect(self.endpoint)
                 await sock.send(json.dumps(cmd).encode("utf-8"))
                 try:
@@ -89,7 +100,8 @@ class CommandClient:
                     raise RobotUnreachableError(
                         f"no reply from {self.endpoint} within {self.timeout_s:g} s to "
                         f"{cmd.get('cmd')!r} (is robotd running there, and does its "
-                        f"net.cmd_endpoint listen on an address this machine can reach?)"
+                        f"net.cmd_endpoint listen on an address this machine can reach? "
+                        f"{self._curve_hint()})"
                     ) from None
                 try:
                     return check_reply(decode_json(raw, "reply"))
@@ -103,6 +115,15 @@ class CommandClient:
                 raise RobotUnreachableError(f"cannot talk to {self.endpoint}: {err}") from err
             finally:
                 sock.close()
+
+    def _curve_hint(self) -> str:
+        # A CURVE handshake that fails looks exactly like silence to a REQ socket.
+        if self.curve is None:
+            return "a robot with CURVE keys answers only --curve-client-key/--curve-server-key"
+        return (
+            "with CURVE: is this monitor's public key in the robot's cmd_curve_clients, "
+            "and is --curve-server-key that robot's server.key?"
+        )
 
 
 @dataclass
@@ -131,6 +152,7 @@ class RobotLink:
     ctx: zmq.asyncio.Context
     clock: Callable[[], float] = time.monotonic
     command_timeout_s: float = COMMAND_TIMEOUT_S
+    curve: ClientCurve | None = None
     name: str | None = None
     pose: dict[str, Any] | None = None
     pose_rx_s: float | None = None
@@ -147,7 +169,7 @@ class RobotLink:
     def __post_init__(self) -> None:
         check_connect_endpoint(self.pub_endpoint)
         self.commands = CommandClient(
-            self.cmd_endpoint, ctx=self.ctx, timeout_s=self.command_timeout_s
+            self.cmd_endpoint, ctx=self.ctx, timeout_s=self.command_timeout_s, curve=self.curve
         )
         self._last_state = "waiting"
 
@@ -197,6 +219,7 @@ class RobotLink:
             "id": self.link_id,
             "pub": self.pub_endpoint,
             "cmd": self.cmd_endpoint,
+            "curve": self.curve is not None,
             "name": self.name,
             "state": self.state(),
             "age_s": None if last is None else round(self.clock() - last, 3),

@@ -32,6 +32,7 @@ from robotd.errors import RobotdError
 from robotd.monitor.links import STATUS_POLL_PERIOD_S, RobotLink, RobotUnreachableError
 from robotd.monitor.maps import map_for
 from robotd.monitor.messages import BadMessageError, check_command
+from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,8 @@ class MonitorServer:
     """Serves the map page for ``robots``: a list of ``(pub_endpoint, cmd_endpoint)``.
 
     The page draws ``map_data`` (robotd.monitor.maps) if given, else
-    ``map_for(map_preset, markers)``.
+    ``map_for(map_preset, markers)``. ``curves``: per robot, in the same order, the CURVE
+    keys for its command socket (None: plain); shorter than ``robots`` = plain for the rest.
 
     Use as an async context manager (or ``start()`` / ``close()``); ``url`` is the page's
     address once started (``port=0`` picks a free port). Raises RobotdError when the
@@ -97,7 +99,10 @@ class MonitorServer:
         command_timeout_s: float | None = None,
         trail_s: float = TRAIL_S,
         clock: Callable[[], float] = time.monotonic,
+        curves: Sequence[ClientCurve | None] = (),
     ) -> None:
+        if len(curves) > len(robots):
+            raise ValueError(f"{len(curves)} CURVE key sets for {len(robots)} robots")
         self.map = map_data if map_data is not None else map_for(map_preset, markers)
         self.host, self.port = host, port
         self.push_period_s = 1.0 / push_rate_hz
@@ -109,7 +114,8 @@ class MonitorServer:
             extra["command_timeout_s"] = command_timeout_s
         self.links: dict[str, RobotLink] = {}
         for i, (pub, cmd) in enumerate(robots):
-            link = RobotLink(f"r{i}", pub, cmd, self._ctx, clock=clock, **extra)
+            curve = curves[i] if i < len(curves) else None
+            link = RobotLink(f"r{i}", pub, cmd, self._ctx, clock=clock, curve=curve, **extra)
             self.links[link.link_id] = link
         self._clients: set[web.WebSocketResponse] = set()
         self._tasks: set[asyncio.Task[None]] = set()
