@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 
@@ -71,6 +72,14 @@ class ManualClock:
         """Advance by ``seconds`` at once (non-positive: no change)."""
         if seconds > 0:
             self.advance(seconds)
+
+
+def rate_hz(times_ns: Sequence[int]) -> float:
+    """Events per second over ``times_ns`` (ascending ns timestamps); 0.0 until there are two."""
+    if len(times_ns) < 2:
+        return 0.0
+    span_s = (times_ns[-1] - times_ns[0]) / 1e9
+    return (len(times_ns) - 1) / span_s if span_s > 0 else 0.0
 
 
 def wait_on(clock: Clock, stop: threading.Event, seconds: float) -> bool:

@@ -30,7 +30,7 @@ import numpy as np
 from robotd.errors import HardwareError, RobotdError, SensorTimeoutError
 from robotd.resource import StartedContext
 from robotd.sensors._handoff import Notifier
-from robotd.sensors.clock import MONOTONIC, Clock, wait_on
+from robotd.sensors.clock import MONOTONIC, Clock, rate_hz, wait_on
 
 log = logging.getLogger(__name__)
 
@@ -284,10 +284,7 @@ class FrameSource(StartedContext):
     def measured_fps(self) -> float:
         """Frame rate over the recent capture timestamps."""
         with self._lock:
-            if len(self._recent) < 2:
-                return 0.0
-            span = (self._recent[-1] - self._recent[0]) / 1e9
-            return (len(self._recent) - 1) / span if span > 0 else 0.0
+            return rate_hz(self._recent)
 
     @property
     def stats(self) -> dict[str, Any]:

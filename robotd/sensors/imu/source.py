@@ -23,7 +23,7 @@ from typing import Any
 from robotd.errors import SensorTimeoutError
 from robotd.resource import StartedContext
 from robotd.sensors._handoff import Notifier
-from robotd.sensors.clock import MONOTONIC, Clock
+from robotd.sensors.clock import MONOTONIC, Clock, rate_hz
 from robotd.sensors.imu.calibration import BiasCalibrator, CalibrationResult
 from robotd.sensors.imu.heading import HeadingEstimator
 from robotd.sensors.imu.mpu6050 import ImuReading
@@ -240,10 +240,7 @@ class ImuSource(StartedContext):
     def measured_rate_hz(self) -> float:
         """Sample rate over the recent samples' timestamps (0 until there are two)."""
         with self._lock:
-            if len(self._recent) < 2:
-                return 0.0
-            span = (self._recent[-1] - self._recent[0]) / 1e9
-            return (len(self._recent) - 1) / span if span > 0 else 0.0
+            return rate_hz(self._recent)
 
     @property
     def stats(self) -> dict[str, Any]:
