@@ -43,6 +43,7 @@ import numpy as np
 from robotd.bench.core import Stage
 from robotd.bench.onnx_flops import count_flops
 from robotd.config import Config
+from robotd.vision.ort_session import open_cpu_session
 
 SHIPPED: Final = "models/robotd-cnn.onnx"
 MODELS_DIR: Final = "models"
@@ -50,7 +51,10 @@ PAPER_PX: Final = 360
 SHIPPED_N: Final = 300
 GAP_N: Final = 100
 FRAME_GAP_S: Final = 0.03  # a 30 fps camera's frame period minus one inference, about
-PAPER_N: Final = 40  # ~25-60 ms each on this machine: 40 calls x 4 settings stays under 10 s
+PAPER_N: Final = 40  # ~15-60 ms each on this machine: 40 calls x 4 settings stays under 10 s
+# The 2-thread stages carry issue 6's p99 <= 10 ms target: enough calls that p99 is not
+# simply the slowest of 40 (~7 ms each, ~5 s for both).
+PAPER_TARGET_N: Final = 300
 
 
 @dataclass(frozen=True)
@@ -87,31 +91,14 @@ PAPER_SETTINGS: Final = (
     OrtSetting("basic.t1", opt="basic"),
     OrtSetting("off.t1", opt="off"),
 )
-VARIANT_FILES: Final = ("int8-static", "int8-qdq", "int8-dynamic", "fp16")
+VARIANT_FILES: Final = ("int8-static", "int8-qdq", "int8-hybrid", "int8-dynamic", "fp16")
 
 
 def ort_session(path: Path | str, setting: OrtSetting) -> Any:
-    """An onnxruntime CPU session configured as ``setting`` says."""
-    import onnxruntime as ort
-
-    levels = {
-        "off": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
-        "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
-        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
-        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
-    }
-    opts = ort.SessionOptions()
-    opts.graph_optimization_level = levels[setting.opt]
-    opts.intra_op_num_threads = setting.threads
-    opts.inter_op_num_threads = 2 if setting.parallel else 1
-    opts.execution_mode = (
-        ort.ExecutionMode.ORT_PARALLEL if setting.parallel else ort.ExecutionMode.ORT_SEQUENTIAL
+    """An onnxruntime CPU session configured as ``setting`` says (run-time defaults else)."""
+    return open_cpu_session(
+        path, threads=setting.threads, opt=setting.opt, spin=setting.spin, parallel=setting.parallel
     )
-    spin = "1" if setting.spin else "0"
-    opts.add_session_config_entry("session.intra_op.allow_spinning", spin)
-    opts.add_session_config_entry("session.inter_op.allow_spinning", spin)
-    opts.log_severity_level = 3
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
 
 def shipped_path() -> Path:
@@ -181,6 +168,13 @@ def paper360_int8_path() -> Path:
     from robotd.bench.vision import paper360_int8
 
     return paper360_int8()
+
+
+def paper360_hybrid_path() -> Path:
+    """robotd.bench.vision's int8-hybrid of the 360 px network (first conv float32)."""
+    from robotd.bench.vision import paper360_int8_hybrid
+
+    return paper360_int8_hybrid()
 
 
 def paper360_fp16_path() -> Path:
@@ -299,7 +293,7 @@ def stages() -> list[Stage]:
                 f"cnn.ort.paper360.{s.name}",
                 paper360_path,
                 s,
-                PAPER_N,
+                PAPER_TARGET_N if s.threads == 2 else PAPER_N,
                 "paper",
                 weights="untrained",
             )
@@ -309,6 +303,17 @@ def stages() -> list[Stage]:
         out.append(
             _infer_stage(
                 f"cnn.ort.paper360.{tag}.all.t1", fn, base, PAPER_N, "paper", weights="untrained"
+            )
+        )
+    for tag, fn in (("int8", paper360_int8_path), ("int8-hybrid", paper360_hybrid_path)):
+        out.append(
+            _infer_stage(
+                f"cnn.ort.paper360.{tag}.all.t2",
+                fn,
+                OrtSetting("all.t2", threads=2),
+                PAPER_TARGET_N,
+                "paper",
+                weights="untrained",
             )
         )
     out.append(_infer_stage("cnn.variant.fp32", shipped_path, base, SHIPPED_N, "variant"))

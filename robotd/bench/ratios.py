@@ -166,7 +166,14 @@ def compute_ratios(
             PAPER_T1,
             f"paper 360 network as {variant} / float32, all.t1 (p50, interleaved)",
         )
-    for variant in ("int8-static", "int8-qdq", "int8-dynamic", "fp16"):
+    for variant in ("int8", "int8-hybrid"):
+        ratio(
+            f"paper360_{variant}_t2_over_fp32_t2",
+            f"cnn.ort.paper360.{variant}.all.t2",
+            PAPER_T2,
+            f"paper 360 network as {variant} / float32, all.t2 (p50, interleaved)",
+        )
+    for variant in ("int8-static", "int8-qdq", "int8-hybrid", "int8-dynamic", "fp16"):
         ratio(
             f"variant_{variant}_over_fp32",
             f"cnn.variant.{variant}",

@@ -11,6 +11,8 @@ metadata's ``trained`` facts saying how it was made:
   training nor evaluation uses;
 * ``int8-qdq``: the same in QDQ format with signed activations (onnxruntime fuses each
   DequantizeLinear -> Conv -> QuantizeLinear into a QLinearConv at load time).
+* ``int8-hybrid``: int8 with Relu/MaxPool quantised too and the first convolution left
+  in float32 (:mod:`robotd.bench.int8_hybrid` says why, with the profile).
 * ``int8-dynamic``: :func:`onnxruntime.quantization.quantize_dynamic` (weights int8,
   activation scales computed per call): no calibration, but ConvInteger is slow on CPU.
 * ``fp16``: weights and activations float16, float32 inputs and outputs kept
@@ -19,7 +21,7 @@ metadata's ``trained`` facts saying how it was made:
 Whether a variant is worth shipping is decided by ``robotd eval`` (accuracy on fresh
 seeds) and the benchmark (``robotd bench --area cnn``), never here.
 
-Run ``python -m robotd.bench.variants MODEL --out DIR`` to write all three.
+Run ``python -m robotd.bench.variants MODEL --out DIR`` to write them all.
 """
 
 from __future__ import annotations
@@ -35,13 +37,14 @@ from typing import Any, Final
 
 import numpy as np
 
+from robotd.bench.int8_hybrid import make_int8_hybrid
 from robotd.config import Config
 from robotd.vision.model_meta import INPUT_HEADING, INPUT_IMAGE, META_KEY
 
 CALIBRATION_SEED: Final = 31337  # not a training (1) or evaluation seed used in this project
 CALIBRATION_FRAMES: Final = 256
 BENCH_CALIBRATION_FRAMES: Final = 64  # a cache miss in `robotd bench` must stay quick
-VARIANTS: Final = ("int8-static", "int8-qdq", "int8-dynamic", "fp16")
+VARIANTS: Final = ("int8-static", "int8-qdq", "int8-hybrid", "int8-dynamic", "fp16")
 
 
 def calibration_inputs(
@@ -183,6 +186,9 @@ def make_variants(src: Path, out: Path, which: tuple[str, ...] = VARIANTS) -> di
             made[v] = make_int8_static(src, dst, feeds)
         elif v == "int8-qdq":
             made[v] = make_int8_qdq(src, dst, feeds)
+        elif v == "int8-hybrid":
+            made[v] = make_int8_hybrid(src, dst, feeds)
+            _copy_meta(src, dst, "int8-hybrid (first conv float32, then u8 activations)")
         elif v == "int8-dynamic":
             made[v] = make_int8_dynamic(src, dst)
         elif v == "fp16":

@@ -26,6 +26,7 @@ import numpy as np
 
 from robotd.bench.core import Stage
 from robotd.config import Config
+from robotd.vision.ort_session import open_cpu_session
 
 PAPER_PX = 360
 CACHE = Path(os.environ.get("ROBOTD_BENCH_CACHE", Path(tempfile.gettempdir()) / "robotd-bench"))
@@ -46,13 +47,7 @@ def _frame(cfg: Config) -> np.ndarray:
 
 
 def _session(path: Path, threads: int) -> Any:
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.log_severity_level = 3
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return open_cpu_session(path, threads=threads)
 
 
 def paper360_fp32() -> Path:
@@ -74,40 +69,35 @@ def paper360_fp32() -> Path:
     return path
 
 
+def _random_feeds(n: int = 8) -> list[dict[str, np.ndarray]]:
+    rng = np.random.default_rng(0)
+    return [{"image": rng.random((1, 3, PAPER_PX, PAPER_PX), dtype=np.float32)} for _ in range(n)]
+
+
 def paper360_int8() -> Path:
-    """Static int8 (QDQ, per-channel) of :func:`paper360_fp32`, random calibration."""
-    path = CACHE / "paper360-untrained-int8.onnx"
-    if path.exists():
-        return path
-    from onnxruntime.quantization import (
-        CalibrationDataReader,
-        QuantFormat,
-        QuantType,
-        quantize_static,
-    )
+    """Static int8 of :func:`paper360_fp32` (Relu/MaxPool fused), random calibration.
 
-    class Random(CalibrationDataReader):
-        def __init__(self) -> None:
-            self.rng = np.random.default_rng(0)
-            self.left = 8
+    See :mod:`robotd.bench.int8_hybrid` for why Relu and MaxPool are quantised too.
+    """
+    path = CACHE / "paper360-untrained-int8-fused.onnx"
+    if not path.exists():
+        from robotd.bench.int8_hybrid import FeedReader, quantize_fused
 
-        def get_next(self) -> dict[str, np.ndarray] | None:
-            if self.left == 0:
-                return None
-            self.left -= 1
-            return {"image": self.rng.random((1, 3, PAPER_PX, PAPER_PX), dtype=np.float32)}
+        tmp = path.with_suffix(".tmp.onnx")
+        quantize_fused(paper360_fp32(), tmp, FeedReader(_random_feeds()))
+        tmp.replace(path)
+    return path
 
-    tmp = path.with_suffix(".tmp.onnx")
-    quantize_static(
-        str(paper360_fp32()),
-        str(tmp),
-        Random(),
-        quant_format=QuantFormat.QOperator,
-        per_channel=True,
-        activation_type=QuantType.QUInt8,
-        weight_type=QuantType.QInt8,
-    )
-    tmp.replace(path)
+
+def paper360_int8_hybrid() -> Path:
+    """:func:`paper360_int8` with its first convolution back in float32 (int8-hybrid)."""
+    path = CACHE / "paper360-untrained-int8-hybrid.onnx"
+    if not path.exists():
+        from robotd.bench.int8_hybrid import first_conv_float
+
+        tmp = path.with_suffix(".tmp.onnx")
+        first_conv_float(paper360_int8(), paper360_fp32(), tmp)
+        tmp.replace(path)
     return path
 
 

@@ -24,6 +24,7 @@ from robotd.errors import ModelError
 from robotd.vision.estimate import ProbabilityToPosition
 from robotd.vision.linemark import heading_features
 from robotd.vision.model_meta import INPUT_HEADING, INPUT_IMAGE, META_KEY, ModelMeta
+from robotd.vision.ort_session import open_cpu_session
 from robotd.vision.preprocess import Preprocessor, U8Image
 
 FloatArray = npt.NDArray[np.float64]
@@ -72,13 +73,7 @@ def _open_session(path: Path, threads: int) -> object:
             f"(the shipped one is models/robotd-cnn.onnx; `robotd train` makes a new one)"
         )
     try:
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        return open_cpu_session(path, threads=threads)
     except Exception as err:  # onnxruntime raises its own untyped errors
         raise ModelError(f"onnxruntime cannot load {path}: {err}") from err
 
