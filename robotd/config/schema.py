@@ -309,6 +309,12 @@ class SimSection:
     slip_frac: float = opt(0.03, min=0.0, max=0.5, doc="body slower than the wheels by this share")
     traction_accel_m_s2: float = opt(6.0, min=0.1, max=50.0, doc="harder and the wheels spin")
     slip_noise: float = opt(0.02, min=0.0, max=0.5, doc="random slip, share of the speed")
+    camera_render_ahead: bool = opt(
+        True, doc="render each frame just before its capture time (robotd.sensors.camera.sim)"
+    )
+    camera_delivery_s: float = opt(
+        0.002, min=0.0, max=0.03, doc="capture -> frame in the driver: a camera's transfer+decode"
+    )
 
 
 @dataclass(frozen=True)

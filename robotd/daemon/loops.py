@@ -5,8 +5,11 @@ late tick does not push every later one back; if it falls more than one period b
 skips ahead instead of bursting. Each wake's lateness is the loop's jitter.
 
 asyncio's timer resolution is the selector's: epoll rounds its timeout up to whole
-milliseconds, so a wake is up to 1 ms late before any scheduling delay. That fits the
-2 ms jitter budget of the control loop; spinning to do better would cost ~10 % of a core.
+milliseconds, so a plain wake is up to 1 ms late before any scheduling delay — half the
+control loop's 2 ms jitter budget. ``spin_s`` buys that millisecond back: the loop sleeps
+until ``spin_s`` before the deadline and then yields to the event loop (``sleep(0)``,
+other tasks keep running) until the deadline passes. It costs about half of ``spin_s``
+of CPU per tick (~5 % of a core at 100 Hz with 1 ms), so only the control loop uses it.
 """
 
 from __future__ import annotations
@@ -25,10 +28,20 @@ class RateLoop:
     lateness of each wake in ms; :attr:`skipped` counts periods dropped after a stall.
     """
 
-    def __init__(self, hz: float, *, clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
+    def __init__(
+        self,
+        hz: float,
+        *,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+        spin_s: float = 0.0,
+    ) -> None:
         if not hz > 0:
             raise ValueError(f"rate must be > 0 Hz, got {hz}")
+        if not 0.0 <= spin_s < 1.0 / hz:
+            raise ValueError(f"spin_s {spin_s}: must be in [0, one period = {1.0 / hz} s)")
         self._clock_ns = clock_ns
+        self.spin_ns = int(spin_s * 1e9)
+        self.spins = 0  # yields spent waiting out the last spin_s, all ticks
         self.period_ns = int(1e9 / hz)
         self.jitter = LatencyStats()
         self.skipped = 0
@@ -53,7 +66,12 @@ class RateLoop:
             self._next_ns = now
         deadline = self._next_ns
         if now < deadline:
-            await asyncio.sleep((deadline - now) / 1e9)
+            coarse_ns = deadline - now - self.spin_ns
+            if coarse_ns > 0:
+                await asyncio.sleep(coarse_ns / 1e9)
+            while self.spin_ns and self._clock_ns() < deadline:
+                self.spins += 1
+                await asyncio.sleep(0)  # other tasks run; we come back within microseconds
         else:
             await asyncio.sleep(0)  # always yield: a behind-schedule loop must not starve others
         woke = self._clock_ns()

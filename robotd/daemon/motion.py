@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -30,6 +30,10 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+# epoll wakes asyncio up to 1 ms late (whole-ms timeouts): the control loop spins out
+# the last 1.1 ms of each period instead (robotd.daemon.loops), for its 2 ms jitter budget.
+CONTROL_SPIN_S: Final = 0.0011
+
 
 class Motion:
     """Command state and the control loop of one daemon (robotd.control.MotionController)."""
@@ -39,7 +43,9 @@ class Motion:
         self.daemon = daemon
         self.ctl = MotionController(cfg)
         self.gate = self.ctl.gate
-        self.loop = RateLoop(cfg.control.rate_hz)
+        self.loop = RateLoop(
+            cfg.control.rate_hz, spin_s=min(CONTROL_SPIN_S, 0.5 / cfg.control.rate_hz)
+        )
         self.stop_reason: str | None = "not_started"
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
         self.goals_reached = 0

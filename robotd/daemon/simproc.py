@@ -228,7 +228,13 @@ class SimRobotProcess:
         from robotd.sensors import open_camera
 
         cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
-        return open_camera(cam_cfg, render=self.render, realtime=True)
+        return open_camera(
+            cam_cfg,
+            render=self.render,
+            realtime=True,
+            render_ahead=self.cfg.sim.camera_render_ahead,
+            delivery_s=self.cfg.sim.camera_delivery_s,
+        )
 
     def render_equirect(self, t_ns: int) -> np.ndarray:
         """The 360 camera's frame at capture time ``t_ns`` (its grab thread calls this)."""

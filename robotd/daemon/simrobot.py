@@ -46,6 +46,7 @@ GRAVITY_M_S2: Final = 9.80665
 # capture time even when the grab thread runs late (a loaded machine deschedules it for
 # tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
 POSE_HISTORY_S: Final = 1.0
+EXTRAPOLATE_MAX_S: Final = 0.02  # a render-ahead camera asks for a pose <= ~10 ms ahead
 
 
 class SimHardware(Protocol):
@@ -198,14 +199,19 @@ class SimRobot:
     # --- the camera -----------------------------------------------------------------------
 
     def render(self, t_ns: int) -> np.ndarray:
-        """The omni image at the world's pose now (called by the camera's grab thread)."""
+        """The omni image of the world at capture time ``t_ns`` (the camera's grab thread).
+
+        The robot's pose is :meth:`pose_at` ``t_ns`` (a few ms ahead when the camera renders
+        ahead); the other robots, ball and light are taken as they are now (they move
+        < 1 cm in that time).
+        """
         if self.camera_unplugged:
             raise CameraUnplugged("simulated camera unplugged")
         if self.camera_frozen and self._last_image is not None:
             return self._last_image.copy()  # a wedged driver: the same buffer, fresh stamps
+        x, y, th = self.pose_at(t_ns)
         with self._lock:
             w = self.world
-            x, y, th = w.pose
             obstacles, ball, lighting = w.obstacles, w.ball, w.lighting
         if self._renderer is None:
             raise HardwareError("SimRobot was made with render=False or not started")
@@ -222,20 +228,37 @@ class SimRobot:
         from robotd.sensors import open_camera
 
         cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
-        return open_camera(cam_cfg, render=self.render, realtime=True)
+        return open_camera(
+            cam_cfg,
+            render=self.render,
+            realtime=True,
+            render_ahead=self.cfg.sim.camera_render_ahead,
+            delivery_s=self.cfg.sim.camera_delivery_s,
+        )
 
     def pose_at(self, t_ns: int) -> tuple[float, float, float]:
         """Ground truth (x m, y m, θ rad) at monotonic time ``t_ns``, interpolated between
-        physics steps (the oldest or newest one outside the last POSE_HISTORY_S)."""
+        physics steps; before the last POSE_HISTORY_S the oldest one; after the newest step
+        extrapolated along the last step's motion, for at most EXTRAPOLATE_MAX_S (a camera
+        rendering ahead asks for a few ms; the error is ~a·dt²/2, micrometres)."""
         with self._lock:
-            poses = list(self._poses)
-            if not poses:
+            if not self._poses:
                 x, y, th = self.world.pose
                 return float(x), float(y), float(th)
+            if t_ns >= self._poses[-1][0]:  # the newest two steps are all it takes
+                poses = [self._poses[k] for k in range(-min(2, len(self._poses)), 0)]
+            else:
+                poses = list(self._poses)
         i = bisect.bisect_left(poses, (t_ns,))
-        if i == 0 or i == len(poses):
-            _t, x, y, th = poses[min(i, len(poses) - 1)]
+        if i == 0:
+            _t, x, y, th = poses[0]
             return x, y, th
+        if i == len(poses):
+            if len(poses) < 2:
+                _t, x, y, th = poses[-1]
+                return x, y, th
+            i = len(poses) - 1  # extrapolate along the last step
+            t_ns = min(t_ns, poses[-1][0] + int(EXTRAPOLATE_MAX_S * 1e9))
         (t0, x0, y0, th0), (t1, x1, y1, th1) = poses[i - 1], poses[i]
         a = (t_ns - t0) / (t1 - t0) if t1 > t0 else 1.0
         dth = math.remainder(th1 - th0, math.tau)

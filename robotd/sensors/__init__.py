@@ -98,17 +98,26 @@ def open_camera(
     capture_factory: Any = None,
     realtime: bool = True,
     clock: Clock = MONOTONIC,
+    render_ahead: bool = False,
+    delivery_s: float = 0.0,
 ) -> FrameSource:
     """The frame source that ``cfg.backend`` names (not started).
 
-    ``sim`` needs ``render(t_ns) -> image``; ``v4l2`` takes an optional ``capture_factory``.
+    ``sim`` needs ``render(t_ns) -> image`` and takes ``render_ahead`` / ``delivery_s``
+    (robotd.sensors.camera.sim); ``v4l2`` takes an optional ``capture_factory``.
     """
     cls = _load("camera", CAMERA_BACKENDS, cfg.backend)
     if cfg.backend == "sim":
         if render is None:
             raise ConfigError("camera.backend = 'sim' needs a render callable (the simulator's)")
         return cls(
-            render, cfg.fps, realtime=realtime, max_frame_age_s=cfg.max_frame_age_s, clock=clock
+            render,
+            cfg.fps,
+            realtime=realtime,
+            max_frame_age_s=cfg.max_frame_age_s,
+            clock=clock,
+            render_ahead=render_ahead,
+            delivery_s=delivery_s,
         )
     if cfg.backend == "file":
         if not cfg.path:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -199,3 +200,33 @@ async def test_open_camera_from_config(video: Path) -> None:
         open_camera(CameraSection(backend="sim"))
     with pytest.raises(ConfigError, match=r"camera\.path"):
         open_camera(CameraSection(backend="file"))
+
+
+async def test_sim_render_ahead_draws_before_capture_and_hands_over_after_delivery() -> None:
+    """A render-ahead camera asks for the frame at its capture time t before t, and the
+    frame reaches the reader no earlier than t + delivery_s (a camera's transfer time)."""
+    delivery_s, render_s = 0.004, 0.003
+    started: dict[int, int] = {}
+
+    def render(t_ns: int) -> np.ndarray:
+        started[t_ns] = time.monotonic_ns()
+        time.sleep(render_s)  # the renderer's work
+        return np.full((H, W, 3), len(started) % 250, np.uint8)
+
+    got: list[tuple[int, int]] = []
+    async with SimFrameSource(render, fps=40.0, render_ahead=True, delivery_s=delivery_s) as src:
+        for _ in range(12):
+            frame = await src.next_frame(2.0)
+            got.append((frame.t_ns, time.monotonic_ns()))
+    assert all(t in started for t, _ in got)  # each frame depicts the time asked for
+    assert all(seen - t >= delivery_s * 1e9 for t, seen in got)  # never before delivery
+    steady = got[4:]  # once the render time is learnt, rendering starts ahead of capture
+    ahead = sum(started[t] < t for t, _ in steady)
+    assert ahead >= len(steady) // 2, f"only {ahead} of {len(steady)} rendered ahead"
+    grid = np.diff([t for t, _ in got])
+    assert np.all(grid % src.period_ns == 0)  # capture times stay on the camera's grid
+
+
+def test_sim_render_ahead_refuses_a_delivery_longer_than_a_frame() -> None:
+    with pytest.raises(ValueError, match="delivery_s"):
+        SimFrameSource(lambda t: np.zeros((H, W, 3), np.uint8), fps=30.0, delivery_s=0.05)

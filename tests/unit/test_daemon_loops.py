@@ -6,6 +6,7 @@ grid, so these tests check "on the grid" (multiples of the period), never wall t
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import time
 
@@ -61,3 +62,31 @@ def test_rate_must_be_positive() -> None:
         RateLoop(0.0)
     with pytest.raises(ValueError, match="> 0 Hz"):
         RateLoop(10.0).set_rate(-1.0)
+
+
+async def test_spinning_never_wakes_before_the_deadline_and_yields_meanwhile() -> None:
+    loop = RateLoop(100.0, spin_s=0.002)
+    others = [0]
+
+    async def neighbour() -> None:  # another task on the loop: it must keep running
+        while True:
+            others[0] += 1
+            await asyncio.sleep(0)
+
+    task = asyncio.create_task(neighbour())
+    try:
+        late_ms: list[float] = []
+        async for tick in loop:
+            late_ms.append((time.monotonic_ns() - tick) / 1e6)
+            if len(late_ms) == 10:
+                break
+    finally:
+        task.cancel()
+    assert min(late_ms) >= 0.0  # the spin waits the deadline out, never returns early
+    assert loop.spins > 0  # the last 2 ms were spun, not slept
+    assert others[0] >= loop.spins // 2  # and the neighbour ran while we spun
+
+
+def test_spin_must_be_shorter_than_a_period() -> None:
+    with pytest.raises(ValueError, match="spin_s"):
+        RateLoop(100.0, spin_s=0.01)
