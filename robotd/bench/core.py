@@ -13,12 +13,32 @@ load and their ratio is fair even when the absolute numbers are not.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+_CLOSERS: list[Callable[[], None]] = []
+
+
+def close_at_exit(close: Callable[[], None]) -> None:
+    """Run ``close`` when the process exits (newest first): sockets, ptys and simulators
+    that a stage's setup opened and that live as long as the suite."""
+    _CLOSERS.append(close)
+
+
+def close_all() -> None:
+    """Run every :func:`close_at_exit` closer now (newest first; errors are ignored)."""
+    while _CLOSERS:
+        with contextlib.suppress(Exception):  # best effort at exit
+            _CLOSERS.pop()()
+
+
+atexit.register(close_all)
 
 
 @dataclass(frozen=True)

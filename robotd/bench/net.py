@@ -17,28 +17,15 @@ The sockets live until interpreter exit (Stage has no teardown hook).
 
 from __future__ import annotations
 
-import atexit
-import contextlib
 import json
 from collections.abc import Callable
 from typing import Any, Final
 
-from robotd.bench.core import Stage
+from robotd.bench.core import Stage, close_at_exit
 
 SUBSCRIBE_WAIT_MS: Final = 2000  # a SUB joins asynchronously: wait this long for the first message
 RECV_TIMEOUT_MS: Final = 1000  # a lost message fails the stage instead of hanging the suite
 BURST: Final = 100
-
-_CLOSERS: list[Callable[[], None]] = []
-
-
-def _close_all() -> None:
-    while _CLOSERS:
-        with contextlib.suppress(Exception):  # best effort at exit
-            _CLOSERS.pop()()
-
-
-atexit.register(_close_all)
 
 
 def _pose(seq: int) -> dict[str, Any]:
@@ -83,7 +70,7 @@ class _Pair:
         self.poller = zmq.Poller()
         self.poller.register(self.sub, zmq.POLLIN)
         self.seq = 0
-        _CLOSERS.append(self.close)
+        close_at_exit(self.close)
         self._join()
 
     def _join(self) -> None:

@@ -15,8 +15,6 @@ interpreter exit (Stage has no teardown hook).
 from __future__ import annotations
 
 import asyncio
-import atexit
-import contextlib
 import json
 import os
 import select
@@ -27,18 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from robotd.bench.core import Stage
-
-_CLOSERS: list[Callable[[], None]] = []
-
-
-def _close_all() -> None:
-    while _CLOSERS:
-        with contextlib.suppress(Exception):  # best effort at exit
-            _CLOSERS.pop()()
-
-
-atexit.register(_close_all)
+from robotd.bench.core import Stage, close_at_exit
 
 
 def _vector_messages() -> list[Any]:
@@ -99,7 +86,7 @@ def _pty_echo() -> Callable[[], Any]:
         os.close(master)
         os.close(slave)
 
-    _CLOSERS.append(close)
+    close_at_exit(close)
     payload = b"\x05\x01\x03\x2a\x07\x04\x03\x02\x01\x87\xf8\x00"
 
     def run() -> None:
@@ -129,7 +116,7 @@ def _link_rtt(open_port: Callable[[], tuple[str, Callable[[], None]]]) -> Callab
         loop.close()
         close_port()
 
-    _CLOSERS.append(close)
+    close_at_exit(close)
 
     def run() -> None:
         loop.run_until_complete(link.ping(1.0))

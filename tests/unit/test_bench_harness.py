@@ -215,11 +215,12 @@ def test_variant_keeps_the_robotd_metadata(tmp_path: Path) -> None:
 
 def test_net_stage_round_trips_poses_in_order() -> None:
     from robotd.bench import net
+    from robotd.bench.core import close_all
 
     call = net._pub_recv()  # raises if a pose is lost or out of order
     for _ in range(5):
         call()
-    net._close_all()
+    close_all()
 
 
 def test_results_markdown_from_the_json_line(capsys) -> None:  # type: ignore[no-untyped-def]
