@@ -31,13 +31,12 @@ import json
 import math
 import sys
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
 
-from robotd.bench.int8_hybrid import make_int8_hybrid
+from robotd.bench.int8_hybrid import FeedReader, make_int8_hybrid
 from robotd.config import Config
 from robotd.vision.model_meta import INPUT_HEADING, INPUT_IMAGE, META_KEY
 
@@ -94,16 +93,6 @@ def _meta_json(path: Path) -> str:
     raise ValueError(f"{path} has no '{META_KEY}' metadata (not a robotd model)")
 
 
-class _Feeds:
-    """onnxruntime's CalibrationDataReader over a list of feeds."""
-
-    def __init__(self, feeds: list[dict[str, np.ndarray]]) -> None:
-        self._it: Iterator[dict[str, np.ndarray]] = iter(feeds)
-
-    def get_next(self) -> dict[str, np.ndarray] | None:
-        return next(self._it, None)
-
-
 def _quantize_static(
     src: Path, dst: Path, feeds: list[dict[str, np.ndarray]], *, qdq: bool
 ) -> None:
@@ -116,7 +105,7 @@ def _quantize_static(
         quantize_static,
     )
 
-    class Reader(_Feeds, CalibrationDataReader):
+    class Reader(FeedReader, CalibrationDataReader):
         pass
 
     with tempfile.TemporaryDirectory(prefix="robotd-quant-") as tmp:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import logging
 import multiprocessing as mp
 import threading
@@ -33,7 +32,7 @@ from typing import Any, Final
 import numpy as np
 
 from robotd.config import Config
-from robotd.daemon.simrobot import CameraUnplugged
+from robotd.daemon.simrobot import CameraUnplugged, sim_camera
 from robotd.errors import HardwareError
 from robotd.sensors.camera.base import DeviceGoneError
 
@@ -225,16 +224,7 @@ class SimRobotProcess:
 
     def make_camera(self) -> Any:
         """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""
-        from robotd.sensors import open_camera
-
-        cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
-        return open_camera(
-            cam_cfg,
-            render=self.render,
-            realtime=True,
-            render_ahead=self.cfg.sim.camera_render_ahead,
-            delivery_s=self.cfg.sim.camera_delivery_s,
-        )
+        return sim_camera(self.cfg, self.render)
 
     def render_equirect(self, t_ns: int) -> np.ndarray:
         """The 360 camera's frame at capture time ``t_ns`` (its grab thread calls this)."""

@@ -30,6 +30,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, Final, Protocol
 
 import numpy as np
@@ -77,6 +78,21 @@ class SimHardware(Protocol):
 
     def replug_camera(self) -> None:
         """The camera comes back."""
+
+
+def sim_camera(cfg: Config, render: Callable[[int], np.ndarray]) -> Any:
+    """The ``sim`` frame source of ``[camera]`` in real time, drawing frames with ``render``
+    (rendered ahead of capture and handed over after ``sim.camera_delivery_s``)."""
+    from robotd.sensors import open_camera
+
+    cam_cfg = dataclasses.replace(cfg.camera, backend="sim")
+    return open_camera(
+        cam_cfg,
+        render=render,
+        realtime=True,
+        render_ahead=cfg.sim.camera_render_ahead,
+        delivery_s=cfg.sim.camera_delivery_s,
+    )
 
 
 class CameraUnplugged(DeviceGoneError):
@@ -225,16 +241,7 @@ class SimRobot:
 
     def make_camera(self) -> Any:
         """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""
-        from robotd.sensors import open_camera
-
-        cam_cfg = dataclasses.replace(self.cfg.camera, backend="sim")
-        return open_camera(
-            cam_cfg,
-            render=self.render,
-            realtime=True,
-            render_ahead=self.cfg.sim.camera_render_ahead,
-            delivery_s=self.cfg.sim.camera_delivery_s,
-        )
+        return sim_camera(self.cfg, self.render)
 
     def pose_at(self, t_ns: int) -> tuple[float, float, float]:
         """Ground truth (x m, y m, θ rad) at monotonic time ``t_ns``, interpolated between
