@@ -156,6 +156,44 @@ def _infer_stage(
     return Stage(name, setup, n=n, warmup=warm, extra=extra, group=group)
 
 
+def _paced_stage(name: str, path_fn: Callable[[], Path], setting: OrtSetting, n: int) -> Stage:
+    """Inference paced like a 30 fps camera: idle FRAME_GAP_S, then one timed run.
+
+    The stage's own timing includes the idle gap; the inference alone is in the extras
+    (``infer_p50_ms`` / ``infer_p99_ms``). On this VM an idle gap slows a 2-thread run
+    that does not spin (~2x, probably the halted vCPU's wake-up), which back-to-back
+    stages never show.
+    """
+    inner: list[float] = []
+
+    def setup() -> Callable[[], Any]:
+        path = path_fn()
+        session = ort_session(path, setting)
+        feed = _feed(path)
+        inner.clear()
+
+        def paced() -> None:
+            time.sleep(FRAME_GAP_S)
+            t0 = time.perf_counter_ns()
+            session.run(None, feed)
+            inner.append((time.perf_counter_ns() - t0) / 1e6)
+
+        return paced
+
+    def extra() -> dict[str, Any]:
+        done = np.asarray(inner[-n:]) if inner else np.asarray([np.nan])
+        return {
+            **setting.facts(),
+            "idle_gap_ms": FRAME_GAP_S * 1e3,
+            "infer_p50_ms": float(np.percentile(done, 50)),
+            "infer_p99_ms": float(np.percentile(done, 99)),
+            "n_infer": len(inner[-n:]),
+            "model": path_fn().name,
+        }
+
+    return Stage(name, setup, n=n, warmup=5, extra=extra)
+
+
 def paper360_path() -> Path:
     """The untrained 360 px paper network (exported once by robotd.bench.vision)."""
     from robotd.bench.vision import paper360_fp32
@@ -316,6 +354,12 @@ def stages() -> list[Stage]:
                 weights="untrained",
             )
         )
+    for tag, fn in (("fp32", paper360_path), ("int8-hybrid", paper360_hybrid_path)):
+        for spin in (False, True):
+            setting = OrtSetting("all.t2.spin" if spin else "all.t2", threads=2, spin=spin)
+            out.append(
+                _paced_stage(f"cnn.ort.paper360.{tag}.{setting.name}.paced", fn, setting, GAP_N)
+            )
     out.append(_infer_stage("cnn.variant.fp32", shipped_path, base, SHIPPED_N, "variant"))
     for v in VARIANT_FILES:
         n = SHIPPED_N if v != "int8-dynamic" else SHIPPED_N // 3  # ConvInteger is slow

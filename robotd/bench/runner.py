@@ -46,13 +46,23 @@ LIBRARIES = (
 
 # The daemon's real-time run reports its latencies as extras of one long call; these
 # become stages of their own: (new stage, source stage, extra prefix, count key).
-# frame_to_pose runs from the frame's capture stamp; in the simulation that stamp is taken
-# before the omni render (the stand-in for exposure), so capture_to_daemon holds the
-# render time and received_to_pose is the daemon's own share.
+# frame_to_pose runs from the frame's capture stamp; the simulated camera renders ahead
+# of it and hands the frame over sim.camera_delivery_s after it (robotd.sensors.camera.sim),
+# so capture_to_daemon is that delivery time plus the hand-over to the event loop, and
+# received_to_pose is the daemon's own share. The paced inference stages report the
+# inference alone (their own timing includes the idle gap before each run).
 DERIVED = (
     ("daemon.frame_to_pose", "daemon.realtime", "frame_to_pose", "cnn_results"),
     ("daemon.capture_to_daemon", "daemon.realtime", "capture_to_daemon", "cnn_results"),
     ("daemon.received_to_pose", "daemon.realtime", "received_to_pose", "cnn_results"),
+    *(
+        (f"{stage}.infer", stage, "infer", "n_infer")
+        for stage in (
+            f"cnn.ort.paper360.{model}.{setting}.paced"
+            for model in ("fp32", "int8-hybrid")
+            for setting in ("all.t2", "all.t2.spin")
+        )
+    ),
 )
 
 
