@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import logging
 import multiprocessing as mp
+import os
 import threading
 from multiprocessing import shared_memory
 from typing import Any, Final
@@ -41,6 +42,8 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S: Final = 60.0  # the child imports numpy, OpenCV and builds the renderer
 RENDER_TIMEOUT_S: Final = 2.0
 STATE_FLOATS: Final = 5  # x, y, theta, omega, t_s of the world
+SIM_RENDER_THREADS: Final = 1
+SIM_NICE: Final = 10
 
 
 def _child_main(
@@ -50,9 +53,17 @@ def _child_main(
 
     ``pano``: (shared memory name, pipe end) of the 360 camera, or None.
     """
+    import cv2
+
     from robotd.daemon.simpano import serve_panorama
     from robotd.daemon.simrobot import SimRobot
 
+    # The simulator stands in for hardware that costs the robot's computer nothing: one
+    # render thread (4-8 ms a frame, drawn ahead of capture) instead of OpenCV's pool over
+    # both cores, at a lower priority, so the daemon's threads are not queued behind the
+    # renderer (control jitter p99 1.6-2.8 -> 1.3-2.3 ms, normal scheduling, 2 cores).
+    cv2.setNumThreads(SIM_RENDER_THREADS)
+    os.nice(SIM_NICE)
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         h, w = cfg.camera.height, cfg.camera.width
