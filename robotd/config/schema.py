@@ -121,6 +121,9 @@ class VisionSection:
     method: str = opt("cnn", choices=("cnn", "markers", "both", "none"))
     model: str = opt("models/robotd-cnn.onnx", doc="ONNX file, relative to the repo/package root")
     intra_op_threads: int = opt(1, min=1, max=64)
+    intra_op_spinning: bool = opt(
+        False, doc="let idle onnxruntime threads spin (a 2-thread 360 px model: yes)"
+    )
     line_mark_width_px: int = opt(20, min=1, max=60, doc="w_vm, eq. 9 (px of the 360 px Ip)")
     line_mark_length_px: int = opt(160, min=1, max=180, doc="l_vm, eq. 8 (px of the 360 px Ip)")
     input_px: int = opt(96, min=31, max=720, doc="CNN input side; checked against the model")
@@ -251,6 +254,22 @@ class FusionSection:
         0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)"
     )
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
+    accel_input: bool = opt(True, doc="use the accelerometer: velocity input, bump and slip cue")
+    accel_input_sigma_m_s2: float = opt(
+        0.3, min=0.001, doc="body acceleration noise with the accelerometer as the input"
+    )
+    slip_chi2: float = opt(
+        13.8, min=1.0, doc="odometry against the accelerometer: chi2 (2 dof) that counts as slip"
+    )
+    slip_start_samples: int = opt(3, min=1, doc="odometry samples over slip_chi2 in a row: slip")
+    slip_agree_m_s: float = opt(
+        0.1, min=0.0, doc="slip ends when odometry agrees within this plus 2 of its sigma"
+    )
+    slip_end_samples: int = opt(20, min=1, doc="agreeing odometry samples in a row to end slip")
+    slip_max_s: float = opt(3.0, min=0.1, doc="odometry trusted again after this long a slip")
+    bump_dv_m_s: float = opt(
+        1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
+    )
 
 
 @dataclass(frozen=True)

@@ -66,14 +66,16 @@ def read_model_meta(path: Path) -> ModelMeta:
     return _meta_of(session, path)
 
 
-def _open_session(path: Path, threads: int) -> object:
+def _open_session(path: Path, threads: int, spin: bool = False) -> object:
     if not path.is_file():
         raise ModelError(
             f"CNN model {path} not found; set vision.model to an ONNX file "
             f"(the shipped one is models/robotd-cnn.onnx; `robotd train` makes a new one)"
         )
     try:
-        return open_cpu_session(path, threads=threads)
+        # spin: after a frame's idle gap a non-spinning 2-thread pool ran ~2x slower on the
+        # dev VM (models/README.md); with one thread it changes nothing.
+        return open_cpu_session(path, threads=threads, spin=spin)
     except Exception as err:  # onnxruntime raises its own untyped errors
         raise ModelError(f"onnxruntime cannot load {path}: {err}") from err
 
@@ -125,7 +127,9 @@ class CnnLocalizer:
         since a line mark drawn at the wrong size silently ruins the accuracy.
         """
         path = resolve_model_path(model_path if model_path is not None else cfg.vision.model)
-        session = _open_session(path, cfg.vision.intra_op_threads)
+        session = _open_session(
+            path, cfg.vision.intra_op_threads, spin=cfg.vision.intra_op_spinning
+        )
         meta = _meta_of(session, path)
         v = cfg.vision
         if adopt_model:
