@@ -42,16 +42,18 @@ from robotd.fusion.engine import (
     ZUPT_MIN_SAMPLES,
     ZUPT_SIGMA_M_S,
     ZUPT_SIGMA_RAD_S,
-    EkfEngine,
+    _mahalanobis2,
 )
 from robotd.fusion.history import Event
+from robotd.fusion.resets import PoseResets
+from robotd.fusion.slip import RESUME, SKIP
 from robotd.fusion.types import FloatArray, PoseEstimate
 from robotd.kinematics import OmniDrive
 
 log = logging.getLogger(__name__)
 
 
-class PoseEkf(EkfEngine):
+class PoseEkf(PoseResets):
     """Pose filter; see the module docstring. All ``t_ns`` are ``time.monotonic_ns()`` ints.
 
     Args:
@@ -97,7 +99,9 @@ class PoseEkf(EkfEngine):
         slip = self.drive.residual(w) * float(np.mean(self.drive.r))
         return self._add("odo_b", t_ns, (float(body[0]), float(body[1]), float(body[2]), slip))
 
-    def update_gyro(self, t_ns: int, rate_rad_s: float, heading_rad: float | None = None) -> bool:
+    def update_gyro(
+        self, t_ns: int, rate_rad_s: float, heading_rad: float | None = None, accel: Any = None
+    ) -> bool:
         """A gyro sample: turn rate dθ/dt (rad/s, CCW positive, bias included) at ``t_ns``.
 
         ``heading_rad`` (eq. 7's θ_f from the heading estimator) is the same gyro
@@ -105,11 +109,21 @@ class PoseEkf(EkfEngine):
         not; it is used (a) while the filter's own heading is less certain than
         ``gyro_heading_sigma_deg`` (start-up), and (b) when it jumps against the filter by
         more than ``gyro_heading_jump_deg`` between two samples — the heading-offset
-        button (θ_o changed): the filter's heading is then re-referenced to it. Returns
-        True when applied (False for a gated garbage rate or a too-old sample).
+        button (θ_o changed): the filter's heading is then re-referenced to it.
+        ``accel``: the accelerometer sample of the same instant in the robot frame (an
+        object with ``ax``, ``ay`` in m/s² and ``saturated``, e.g.
+        :class:`robotd.sensors.imu.accel.PlanarAccel`), the velocity input and the bump
+        and slip cue of :mod:`robotd.fusion.slip`. Returns True when applied (False for a
+        gated garbage rate or a too-old sample).
         """
         h = None if heading_rad is None else float(heading_rad)
-        return self._add("gyro", t_ns, (float(rate_rad_s), h))
+        a = None
+        if (
+            accel is not None and self.params.accel_input
+            and math.isfinite(accel.ax) and math.isfinite(accel.ay)
+        ):  # fmt: skip
+            a = (float(accel.ax), float(accel.ay), bool(accel.saturated))
+        return self._add("gyro", t_ns, (float(rate_rad_s), h, a))
 
     def update_position(self, t_ns: int, xy: Any, cov2: Any, source: str = "cnn") -> bool:
         """A vision position fix (m, field frame) with its 2x2 covariance (m²), captured at ``t_ns``.
@@ -192,10 +206,11 @@ class PoseEkf(EkfEngine):
             x, p, t = snap.x.copy(), snap.p.copy(), t_ns
             f = np.eye(m.DIM_X)
             dt = max(0.0, (t_ns - snap.t_ns) / 1e9)
-            gyro_in, wheel_in = snap.aux[4], snap.aux[5]
+            gyro_in, wheel_in, accel_in = snap.aux[4], snap.aux[5], snap.aux[7]
             rate, is_gyro = self._rate_input(snap.t_ns, gyro_in, wheel_in, x)
-            m.propagate(x, dt, rate, is_gyro, f)
-            p = f @ p @ f.T + self._process_noise(snap.x, dt)
+            acc = self._accel_input(snap.t_ns, accel_in) if snap.aux[8][0] else None
+            m.propagate(x, dt, rate, is_gyro, f, acc)
+            p = f @ p @ f.T + self._process_noise(snap.x, dt, acc is not None)
         vx, vy = m.field_velocity(x)
         rate, is_gyro = self._rate_input(t, self._gyro_in, self._wheel_in, x)
         om = rate - float(x[m.BIAS]) if is_gyro else rate
@@ -209,16 +224,23 @@ class PoseEkf(EkfEngine):
     def _apply_odo_f(self, ev: Event, first: bool) -> bool:
         vx_f, vy_f, om = ev.data
         u, v = m.body_from_field(vx_f, vy_f, float(self._kf.x[m.TH]))
-        return self._apply_odo(ev.t_ns, u, v, om, 0.0)
+        return self._apply_odo(ev.t_ns, u, v, om, 0.0, first)
 
     def _apply_odo_b(self, ev: Event, first: bool) -> bool:
-        return self._apply_odo(ev.t_ns, *ev.data)
+        u, v, om, slip = ev.data
+        return self._apply_odo(ev.t_ns, u, v, om, slip, first)
 
-    def _apply_odo(self, t_ns: int, u: float, v: float, om: float, slip_m_s: float) -> bool:
+    def _apply_odo(
+        self, t_ns: int, u: float, v: float, om: float, slip_m_s: float, first: bool
+    ) -> bool:
         p = self.params
         x = self._kf.x
         sv = p.odo_sigma_m_s + p.odo_slip_frac * math.hypot(u, v) + slip_m_s
         sw = p.odo_sigma_rad_s + p.odo_turn_slip_frac * abs(om) + slip_m_s / self.drive.l
+        self._wheel_in = (t_ns, om)
+        if self._slip.active and not self._wheels_agree(t_ns, u, v, sv, first):
+            self._still = 0
+            return False
         # Zero-velocity update: wheels that have not moved a single encoder tick for a few
         # samples in a row mean a robot at rest, far more surely than the noise floor that
         # covers tick quantisation while driving. At rest the gyro reads its bias alone.
@@ -228,7 +250,6 @@ class PoseEkf(EkfEngine):
         if self._still >= ZUPT_MIN_SAMPLES and calm:
             sv, sw = min(sv, ZUPT_SIGMA_M_S), min(sw, ZUPT_SIGMA_RAD_S)
             self.stats.still_updates += 1
-        self._wheel_in = (t_ns, om)
         gyro = self._gyro_in
         if gyro is not None and t_ns - gyro[0] <= GYRO_STALE_NS:
             r = np.zeros((3, 3))
@@ -243,9 +264,44 @@ class PoseEkf(EkfEngine):
             self._update(self._h_odo2, hx, np.array([u, v]), r, m.residual_plain, None)
         return True
 
+    def _wheels_agree(self, t_ns: int, u: float, v: float, sv: float, first: bool) -> bool:
+        """The slip test (:mod:`robotd.fusion.slip`): may odometry (u, v) at ``t_ns`` be used?"""
+        kf = self._kf
+        h = self._h_odo2
+        hx = m.odometry_model(kf.x, None, h)
+        y = np.array([u, v]) - hx
+        d2 = _mahalanobis2(y, h @ kf.P @ h.T + np.eye(2) * sv * sv)
+        was = self._slip.active
+        # Wheels that have not moved a tick: the robot does not slide on for long.
+        miss = 0.0 if u == v == 0.0 else math.hypot(*y)
+        verdict = self._slip.odometry(t_ns, d2, miss, sv)
+        if first and self._slip.active and not was:
+            self.stats.slip_events += 1
+            log.info(
+                "slip: wheel odometry disagrees with the accelerometer by %.2f m/s", math.hypot(*y)
+            )
+        if verdict == SKIP:
+            if first:
+                self.stats.odo_skipped += 1
+            return False
+        if verdict == RESUME and self._slip.timed_out:  # the wheels take over again
+            for i, yi in ((m.U, y[0]), (m.V, y[1])):
+                kf.P[i, i] = max(kf.P[i, i], yi * yi)
+        return True
+
     def _apply_gyro(self, ev: Event, first: bool) -> bool:
-        rate, heading = ev.data
+        rate, heading, accel = ev.data
         p = self.params
+        if accel is not None:
+            self._accel_in = (ev.t_ns, accel[0], accel[1])
+            if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
+                dv2 = p.bump_dv_m_s**2
+                self._kf.P[m.U, m.U] += dv2
+                self._kf.P[m.V, m.V] += dv2
+                if self._slip.bump(ev.t_ns) and first:
+                    self.stats.slip_events += 1
+                if first:
+                    self.stats.bumps += 1
         if not (math.isfinite(rate) and abs(rate) < self.gyro_limit_rad_s):
             return False  # saturated or garbage: the previous input keeps turning the heading
         self._gyro_in = (ev.t_ns, rate)
@@ -331,51 +387,3 @@ class PoseEkf(EkfEngine):
         fresh = (self._odometer - last[1]) / max(p.vision_decorrelation_m, 1e-9)
         fresh += (t_ns - last[0]) / 1e9 / p.vision_decorrelation_s
         return np.clip(1.0 / np.maximum(fresh, 1e-9), 1.0, p.vision_max_inflation)
-
-    def _shift(self, offset: tuple[float, float]) -> None:
-        """Answer a consistent vision offset: move by it if large (kidnapped), else widen P."""
-        kf, p = self._kf, self.params
-        if math.hypot(*offset) >= p.kidnap_shift_m:
-            kf.x[m.X] += offset[0]
-            kf.x[m.Y] += offset[1]
-            kf.P[0:2, :] = 0.0
-            kf.P[:, 0:2] = 0.0
-            kf.P[0, 0] = kf.P[1, 1] = p.kidnap_sigma_m**2
-            self._source = "reinit"
-        else:  # pushed: let the next fixes pull the position over
-            kf.P[0, 0] += offset[0] ** 2 + p.kidnap_sigma_m**2 / 4
-            kf.P[1, 1] += offset[1] ** 2 + p.kidnap_sigma_m**2 / 4
-        self._vision.clear()
-
-    def _apply_pose(self, ev: Event, first: bool) -> bool:
-        z, r, source = ev.data
-        hx = self._kf.x[:3].copy()
-        ok, _ = self._update(m.H_POSE, hx, z, r, m.residual_pose, self.params.gate_chi2_pose)
-        if ok:
-            self._source = source
-        return ok
-
-    def _apply_set(self, ev: Event, first: bool) -> bool:
-        x, y, th = ev.data
-        kf, p = self._kf, self.params
-        kf.x[m.X], kf.x[m.Y], kf.x[m.TH] = x, y, th
-        kf.P[0:3, :] = 0.0
-        kf.P[:, 0:3] = 0.0
-        kf.P[0, 0] = kf.P[1, 1] = p.set_pose_sigma_m**2
-        kf.P[2, 2] = math.radians(p.set_pose_sigma_deg) ** 2
-        self._vision.clear()
-        self._gyro_offset = None  # the pose given wins over the gyro's reference
-        self._source = "set_pose"
-        if first:
-            self._kidnap.reset()
-        return True
-
-    def _apply_heading(self, ev: Event, first: bool) -> bool:
-        (th,) = ev.data
-        kf = self._kf
-        kf.x[m.TH] = th
-        kf.P[m.TH, :] = 0.0
-        kf.P[:, m.TH] = 0.0
-        kf.P[m.TH, m.TH] = math.radians(self.params.set_pose_sigma_deg) ** 2
-        self._gyro_offset = None
-        return True

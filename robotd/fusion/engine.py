@@ -19,6 +19,7 @@ from robotd.field import Grid
 from robotd.fusion import model as m
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector
+from robotd.fusion.slip import SlipMonitor, SlipParams
 from robotd.fusion.types import FloatArray, FusionStats
 from robotd.fusion.vision import CellFixer
 from robotd.kinematics import OmniDrive
@@ -27,6 +28,7 @@ log = logging.getLogger("robotd.fusion.ekf")
 
 MAX_PREDICT_STEP_S = 0.05  # sub-step longer gaps so the mid-point heading stays accurate
 GYRO_STALE_NS = 100_000_000  # no gyro for 0.1 s: the wheels' turn rate turns the heading
+ACCEL_STALE_NS = 100_000_000  # no accelerometer for 0.1 s: constant-velocity prediction
 GYRO_SATURATION = 0.98  # a rate this close to the full-scale range is clipped: not a reading
 # Odometry samples (100 Hz) with not one tick moved before the robot counts as standing:
 # the motors take ~0.1 s to spin down, and a wheel creeping under a tick per sample
@@ -47,9 +49,10 @@ class _Kf(ExtendedKalmanFilter):  # filterpy ships no type hints: a subclass of 
         self.dt = 0.0
         self.rate = 0.0  # turn-rate input (rad/s) for the next predict
         self.rate_is_gyro = False  # True: raw gyro, the bias state is subtracted
+        self.accel: tuple[float, float] | None = None  # velocity input (m/s², robot frame)
 
     def predict_x(self, u: Any = 0) -> None:
-        m.propagate(self.x, self.dt, self.rate, self.rate_is_gyro, self.F)
+        m.propagate(self.x, self.dt, self.rate, self.rate_is_gyro, self.F, self.accel)
 
 
 def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
@@ -105,7 +108,15 @@ class EkfEngine:
         # Turn-rate inputs: latest raw gyro and latest wheel turn rate, as (t_ns, rad/s).
         self._gyro_in: tuple[int, float] | None = None
         self._wheel_in: tuple[int, float] | None = None
+        self._accel_in: tuple[int, float, float] | None = None  # (t_ns, a_x, a_y m/s²)
         self._still = 0  # consecutive odometry samples without a tick
+        self._slip = SlipMonitor(
+            SlipParams(
+                chi2=params.slip_chi2, start_samples=params.slip_start_samples,
+                agree_m_s=params.slip_agree_m_s, end_samples=params.slip_end_samples,
+                max_s=params.slip_max_s, bump_dv_m_s=params.bump_dv_m_s,
+            )
+        )  # fmt: skip
         self._q = np.zeros((m.DIM_X, m.DIM_X))
         self._t_ns: int | None = None
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
@@ -156,7 +167,7 @@ class EkfEngine:
     def _snapshot(self, t_ns: int) -> Snapshot:
         aux = (
             self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()),
-            self._gyro_in, self._wheel_in, self._still,
+            self._gyro_in, self._wheel_in, self._still, self._accel_in, self._slip.state(),
         )  # fmt: skip
         return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
 
@@ -164,9 +175,9 @@ class EkfEngine:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.p.copy()
         self._t_ns = snap.t_ns
-        odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still = (
-            snap.aux
-        )
+        (odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still,
+         self._accel_in, slip) = snap.aux  # fmt: skip
+        self._slip.restore(slip)
         self._odometer = odo.copy()
         self._vision = dict(vis)
 
@@ -193,7 +204,7 @@ class EkfEngine:
         hist.prune()
         return event.accepted
 
-    def _process_noise(self, x: FloatArray, dt: float) -> FloatArray:
+    def _process_noise(self, x: FloatArray, dt: float, accel_input: bool = False) -> FloatArray:
         p = self.params
         q = self._q
         travelled = math.hypot(x[m.U], x[m.V]) * dt
@@ -202,7 +213,10 @@ class EkfEngine:
         )
         # Gyro white noise integrated over the step, as noise on the heading input.
         q[m.TH, m.TH] = THETA_NOISE_RAD2_PER_S * dt + (p.gyro_sigma_rad_s * dt) ** 2
-        q[m.U, m.U] = q[m.V, m.V] = p.accel_sigma_m_s2**2 * dt
+        # With the accelerometer as the input only its errors (noise, offset, tilt) are
+        # unknown; without it, every acceleration the robot makes is.
+        sa = p.accel_input_sigma_m_s2 if accel_input else p.accel_sigma_m_s2
+        q[m.U, m.U] = q[m.V, m.V] = sa * sa * dt
         q[m.BIAS, m.BIAS] = p.gyro_bias_walk_rad_s_per_sqrt_s**2 * dt
         q[m.CV, m.CV] = q[m.CW, m.CW] = p.odo_scale_walk_per_sqrt_s**2 * dt
         return q
@@ -238,16 +252,28 @@ class EkfEngine:
             kf.rate, kf.rate_is_gyro = self._rate_input(
                 self._t_ns, self._gyro_in, self._wheel_in, kf.x
             )
+        # The accelerometer drives the velocity only while the wheels are not trusted
+        # (a bump or slip episode); otherwise odometry measures it far better.
+        kf.accel = self._accel_input(self._t_ns, self._accel_in) if self._slip.active else None
         while remaining > 0.0:
             dt = min(remaining, MAX_PREDICT_STEP_S)
             vx, vy = m.field_velocity(kf.x)
             self._odometer += (abs(vx) * dt, abs(vy) * dt)
-            kf.Q = self._process_noise(kf.x, dt)
+            kf.Q = self._process_noise(kf.x, dt, kf.accel is not None)
             kf.dt = dt
             kf.predict()
             remaining -= dt
         if t_ns > self._t_ns:
             self._t_ns = t_ns
+
+    @staticmethod
+    def _accel_input(
+        t_ns: int, accel_in: tuple[int, float, float] | None
+    ) -> tuple[float, float] | None:
+        """The accelerometer velocity input at ``t_ns`` if fresh (m/s², robot frame), else None."""
+        if accel_in is not None and t_ns - accel_in[0] <= ACCEL_STALE_NS:
+            return (accel_in[1], accel_in[2])
+        return None
 
     @staticmethod
     def _rate_input(

@@ -115,14 +115,18 @@ def body_from_field(vx_f: float, vy_f: float, theta: float) -> tuple[float, floa
 
 
 def propagate(
-    state: FloatArray, dt: float, rate: float, rate_is_gyro: bool, f_out: FloatArray
-) -> None:
-    """Constant body velocity and turn rate over ``dt`` seconds, in place; Jacobian in ``f_out``.
+    state: FloatArray, dt: float, rate: float, rate_is_gyro: bool, f_out: FloatArray,
+    accel: tuple[float, float] | None = None,
+) -> None:  # fmt: skip
+    """Body velocity and turn rate over ``dt`` seconds, in place; Jacobian in ``f_out``.
 
     ``rate``: the turn-rate input (rad/s) — a raw gyro rate (``rate_is_gyro``: the bias
-    state is subtracted) or an already corrected one. The translation uses the
-    mid-interval heading (second-order accurate while turning). ``f_out`` must start as
-    the identity; only the entries the model touches are written, so one array is reused.
+    state is subtracted) or an already corrected one. ``accel``: the accelerometer's
+    robot-frame planar acceleration (m/s²) as the velocity input (u̇ = a_x + ω·v,
+    v̇ = a_y − ω·u: the body frame turns under the velocity); None keeps the velocity
+    constant. The translation uses the mid-interval heading (second-order accurate while
+    turning). ``f_out`` must start as the identity; only the entries the model touches
+    are written, so one array is reused.
     """
     th, u, v = state[TH], state[U], state[V]
     om = rate - state[BIAS] if rate_is_gyro else rate
@@ -137,6 +141,13 @@ def propagate(
     state[X] += dt * dx
     state[Y] += dt * dy
     state[TH] = wrap(th + om * dt)
+    if accel is not None:
+        state[U] = u + (accel[0] + om * v) * dt
+        state[V] = v + (accel[1] - om * u) * dt
+        f_out[U, V] = om * dt
+        f_out[V, U] = -om * dt
+    else:
+        f_out[U, V] = f_out[V, U] = 0.0
     f_out[X, TH] = dt * ddx
     f_out[X, U] = dt * s
     f_out[X, V] = dt * c

@@ -56,6 +56,9 @@ class FusionStats:
     unsure: int = 0  # CNN results refused for too little local probability
     off_grid: int = 0  # CNN results refused because the robot is off the cell grid
     still_updates: int = 0  # odometry samples applied as zero-velocity updates (replays too)
+    bumps: int = 0  # saturated accelerometer samples (collisions)
+    slip_events: int = 0  # episodes of odometry disagreeing with the accelerometer
+    odo_skipped: int = 0  # odometry samples not used while slipping
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -83,4 +86,7 @@ class FusionStats:
             "unsure": self.unsure,
             "off_grid": self.off_grid,
             "still_updates": self.still_updates,
+            "bumps": self.bumps,
+            "slip_events": self.slip_events,
+            "odo_skipped": self.odo_skipped,
         }

@@ -34,7 +34,7 @@ import logging
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,7 @@ from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimi
 from robotd.field import Grid, field_preset
 from robotd.fusion import PoseEkf
 from robotd.sim.match_report import MatchTrace, summarize, write_plot
+from robotd.sim.match_sensors import Gyro, Odometer, mean_body_accel
 
 log = logging.getLogger(__name__)
 
@@ -81,71 +82,6 @@ class _Kidnap:
     t_s: float
     to: tuple[float, float]
     done: bool = False
-
-
-@dataclass
-class _Odometer:
-    """Encoder ticks from ``Odometry`` telemetry -> wheel angular speeds (rad/s)."""
-
-    ticks_per_rev: int
-    last: tuple[int, tuple[int, ...]] | None = None
-    wheel_rad_s: list[float] = field(default_factory=lambda: [0.0] * 4)
-
-    def feed(self, mcu_time_us: int, ticks: tuple[int, ...]) -> float | None:
-        """Speeds over the interval since the last message; returns its mid time (s, MCU)."""
-        prev, self.last = self.last, (mcu_time_us, ticks)
-        if prev is None or mcu_time_us <= prev[0]:
-            return None
-        dt = (mcu_time_us - prev[0]) / 1e6
-        k = 2 * math.pi / self.ticks_per_rev
-        self.wheel_rad_s = [_wrap_i32(b - a) * k / dt for a, b in zip(prev[1], ticks, strict=True)]
-        return (prev[0] + mcu_time_us) / 2e6
-
-
-def _wrap_i32(d: int) -> int:
-    return (d + (1 << 31)) % (1 << 32) - (1 << 31)
-
-
-class _Gyro:
-    """The fake MPU6050 behind the real driver, in simulated time."""
-
-    def __init__(self, cfg: Config, seed: int, clock: Any, rate_of_t: Any) -> None:
-        from robotd.sensors.imu import BiasCalibrator, HeadingEstimator, Mpu6050
-        from robotd.sim.fake_mpu6050 import FakeMPU6050
-
-        self.chip = FakeMPU6050(seed=seed, clock=clock.now_ns)
-        z = cfg.imu.z_sign
-
-        # Chip z reads −z_sign·ω for a CCW turn ω (see robotd.sensors.imu.heading).
-        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-            return ((0.0, 0.0, -z * rate_of_t(t_ns)), (0.0, 0.0, GRAVITY_M_S2))
-
-        self.chip.set_motion_fn(motion)
-        self.driver = Mpu6050(
-            self.chip, rate_hz=cfg.imu.rate_hz, gyro_range_dps=cfg.imu.gyro_range_dps,
-            dlpf_cfg=cfg.imu.dlpf_cfg, clock=clock,
-        )  # fmt: skip
-        self.driver.configure()
-        self.calibrator = BiasCalibrator(cfg.imu.bias_calibration_s)
-        self.heading = HeadingEstimator(z)
-        self.calibrated = False
-        self.bias_error_rad_s = math.nan
-
-    def poll(self) -> list[tuple[int, float, float]]:
-        """New samples as (t_ns, dθ/dt rad/s, θ_f rad); empty until calibrated."""
-        out = []
-        for r in self.driver.poll():
-            if not self.calibrated:
-                res = self.calibrator.add(r.t_ns, r.gyro_rad_s, r.accel_m_s2, r.temp_c)
-                if res is not None:
-                    self.heading.set_bias(res.bias_rad_s[2])
-                    true_bias = math.radians(float(self.chip.true_gyro_bias_dps[2]))
-                    self.bias_error_rad_s = res.bias_rad_s[2] - true_bias
-                    self.calibrated = True
-                continue
-            theta = self.heading.update(r.t_ns, r.gyro_rad_s[2])
-            out.append((r.t_ns, self.heading.rate_of(r.gyro_rad_s[2]), theta))
-        return out
 
 
 def _reference(seed: int, duration_s: float, rng: np.random.Generator) -> tuple[Any, _Kidnap]:
@@ -204,12 +140,17 @@ class _MatchRig:
             ticks_per_rev=cfg.drive.ticks_per_rev,
             max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s, t_s=0.0,
         )  # fmt: skip
-        self.odo = _Odometer(cfg.drive.ticks_per_rev)
+        self.odo = Odometer(cfg.drive.ticks_per_rev)
         # The true heading, unwrapped, at each physics step end (ns, rad): the chip senses
         # the world at its own sample instants (less its filter delay), not at our poll.
         self.heading_log: deque[tuple[int, float]] = deque([(T0_NS, 0.0)], maxlen=64)
+        # (step end ns, true heading rad, field velocity of that step from the displacement):
+        # the accelerometer senses how the body actually moved, contacts included.
+        self.motion_log: deque[tuple[int, float, float, float]] = deque(
+            [(T0_NS, 0.0, 0.0, 0.0)], maxlen=64
+        )
         self.gyro_period_ns = round(1e9 / cfg.imu.rate_hz)
-        self.gyro = _Gyro(cfg, seed, self.clock, self._true_rate_at)
+        self.gyro = Gyro(cfg, seed, self.clock, self._true_rate_at, self._true_accel_at)
         self.ekf = PoseEkf.from_config(cfg)
         self.gate = SafetyGate.from_config(cfg, self.ekf.drive)
         self.limiter = VelocityLimiter(MotionLimits.from_config(cfg.control))
@@ -244,9 +185,10 @@ class _MatchRig:
             self.trace.contact_t_s.append((t_ns - self.t_start_ns) / 1e9)
         last = self.heading_log[-1][1]
         self.heading_log.append((t_ns, last + self.world.velocity[2] * PHYSICS_DT_S))
+        self.motion_log.append((t_ns, self.world.pose[2], *self.world.moved_velocity))
         self.clock.advance(PHYSICS_DT_S)
-        for t_s, rate, heading in self.gyro.poll():
-            self.ekf.update_gyro(t_s, rate, heading)
+        for t_s, rate, heading, acc in self.gyro.poll():
+            self.ekf.update_gyro(t_s, rate, heading, accel=acc)
             self.gate.sensor_seen("gyro", t_s)
 
     def _true_heading_at(self, t_ns: int) -> float:
@@ -273,6 +215,10 @@ class _MatchRig:
         half = self.gyro_period_ns // 2
         a = self._true_heading_at(t_ns - half)
         return (self._true_heading_at(t_ns + half) - a) / (2 * half / 1e9)
+
+    def _true_accel_at(self, t_ns: int) -> tuple[float, float]:
+        """The body's true planar acceleration (m/s², robot frame) round ``t_ns``."""
+        return mean_body_accel(self.motion_log, t_ns, self.gyro_period_ns)
 
     def run(self) -> MatchTrace:
         from firmware_iface import messages as m

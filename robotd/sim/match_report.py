@@ -149,6 +149,9 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "replays": trace.ekf_stats.get("replays"),
         "still_updates": trace.ekf_stats.get("still_updates"),
         "push_resets": trace.ekf_stats.get("pushes"),
+        "bumps": trace.ekf_stats.get("bumps"),
+        "slip_events": trace.ekf_stats.get("slip_events"),
+        "odo_skipped": trace.ekf_stats.get("odo_skipped"),
         "wall_s": trace.wall_s,
         "realtime_factor": trace.duration_s / trace.wall_s if trace.wall_s > 0 else math.nan,
     }

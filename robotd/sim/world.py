@@ -87,6 +87,9 @@ class World:
         self.scene_variant = 1 + self.seed % cfg.sim.scene_variants
         self.lighting = Lighting()
         self.contacts = 0  # times our robot ran into an opponent or the carpet's edge
+        # Field-frame velocity (m/s) of the last step from the body's actual displacement,
+        # pushes and stops at contact included: what an accelerometer's integral follows.
+        self._moved = np.zeros(2)
 
     # --- state --------------------------------------------------------------------------
 
@@ -100,6 +103,16 @@ class World:
         """Actual field-frame velocity (vx_f, vy_f, ω): m/s, m/s, rad/s."""
         vx, vy, om = field_to_robot_matrix(self._theta).T @ self._v_robot
         return (float(vx), float(vy), float(om))
+
+    @property
+    def moved_velocity(self) -> tuple[float, float]:
+        """Field-frame velocity (m/s) over the last step from the displacement, contacts included.
+
+        :attr:`velocity` is the body's own velocity state, set to zero at a contact; this is
+        how the body actually moved (pushed along by another robot, stopped by the edge),
+        whose changes an accelerometer senses. Zero after :meth:`kidnap`.
+        """
+        return (float(self._moved[0]), float(self._moved[1]))
 
     @property
     def obstacles(self) -> list[tuple[float, float, float]]:
@@ -119,6 +132,7 @@ class World:
         """Pick the robot up and put it down at (x, y, θ), at rest."""
         self._x, self._y, self._theta = float(x), float(y), wrap_angle(float(theta))
         self._v_robot[:] = 0.0
+        self._moved[:] = 0.0
 
     def place_ball(self, x: float, y: float, vx: float = 0.0, vy: float = 0.0) -> None:
         """Put the ball at (x, y) m rolling at (vx, vy) m/s."""
@@ -153,6 +167,7 @@ class World:
             speed = float(np.hypot(*self._v_robot[:2]))
             self._v_robot[:2] += self._rng.normal(0.0, sim.slip_noise * speed, 2)
             self._v_robot[2] += self._rng.normal(0.0, sim.slip_noise * abs(self._v_robot[2]))
+        x_before, y_before = self._x, self._y
         # Integrate at the mid-step heading (exact enough at control rates).
         mid = self._theta + 0.5 * self._v_robot[2] * dt_s
         vx, vy, om = field_to_robot_matrix(mid).T @ self._v_robot
@@ -161,6 +176,8 @@ class World:
         self._theta = wrap_angle(self._theta + float(om) * dt_s)
         self.t_s += dt_s
         self._collide()
+        if dt_s > 0:
+            self._moved[:] = ((self._x - x_before) / dt_s, (self._y - y_before) / dt_s)
         self._step_ball(dt_s)
         self._drift_lighting(dt_s)
 

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from robotd.sim.match import _Odometer
 from robotd.sim.match_report import RECOVER_HOLD_S, MatchTrace, recovery, summarize, write_plot
+from robotd.sim.match_sensors import Odometer
 
 
 def trace_with(
@@ -81,7 +81,7 @@ def test_plot_is_a_png_of_the_field_and_the_error(tmp_path) -> None:
 
 
 def test_odometer_turns_ticks_into_wheel_speeds_across_int32_wrap() -> None:
-    odo = _Odometer(ticks_per_rev=2048)
+    odo = Odometer(ticks_per_rev=2048)
     assert odo.feed(1_000_000, (2**31 - 100, 0, 0, -5)) is None  # first message: no interval
     mid = odo.feed(1_010_000, (-(2**31) + 100, 2048, -2048, -5))  # wrapped by +200 ticks
     assert mid == pytest.approx(1.005)

@@ -184,3 +184,16 @@ def test_lawn_mower_sweeps_every_cell_and_kidnapping_jumps():
     assert k.jump_t_s == 10.0
     assert math.hypot(after[0] - before[0], after[1] - before[1]) > 1.0
     assert k.duration_s == pytest.approx(10.0 + 2.0 / 1.0 + 0.5, abs=0.1)
+
+
+def test_moved_velocity_follows_the_displacement_and_stops_at_the_edge(cfg):
+    w = World(cfg, seed=0, start=(2.0, 2.0, math.pi / 2))
+    _drive(w, -0.8, 0.0, 0.0, 1.0)  # towards the carpet's x0 edge
+    vx, vy = w.moved_velocity
+    assert vx == pytest.approx(-0.8 * (1 - cfg.sim.slip_frac), rel=0.1) and abs(vy) < 0.05
+    _drive(w, -0.8, 0.0, 0.0, 3.0)  # into the edge: stopped, however the wheels turn
+    assert w.contacts > 0
+    vx, vy = w.moved_velocity  # along the edge only the random slip moves it
+    assert vx == pytest.approx(0.0, abs=1e-9) and abs(vy) < 0.05
+    w.kidnap(3.0, 3.0, 0.0)
+    assert w.moved_velocity == (0.0, 0.0)

@@ -34,6 +34,9 @@ class CalibrationResult:
     samples: int
     windows: int
     temp_c: float | None
+    # Mean specific force at rest (m/s², chip axes): gravity plus the accelerometer's
+    # offsets; its planar part is the zero the slip detector measures against.
+    accel_mean_m_s2: tuple[float, float, float] = (0.0, 0.0, STANDARD_GRAVITY_M_S2)
 
     def as_dict(self) -> dict[str, object]:
         """For health/stats: bias in °/s (easier to read), the rest as is."""
@@ -45,6 +48,7 @@ class CalibrationResult:
             "samples": self.samples,
             "windows": self.windows,
             "temp_c": self.temp_c,
+            "accel_mean_m_s2": list(self.accel_mean_m_s2),
         }
 
 
@@ -90,6 +94,7 @@ class BiasCalibrator:
         gyro_std = float(g.std(axis=0).max())
         accel_std = float(a.std(axis=0).max())
         bias = np.radians(g.mean(axis=0))
+        a_mean = a.mean(axis=0) * STANDARD_GRAVITY_M_S2
         result = CalibrationResult(
             bias_rad_s=(float(bias[0]), float(bias[1]), float(bias[2])),
             still=gyro_std < GYRO_STILL_STD_DPS and accel_std < ACCEL_STILL_STD_G,
@@ -98,6 +103,7 @@ class BiasCalibrator:
             samples=len(self._gyro),
             windows=len(self._windows) + 1,
             temp_c=float(np.mean(self._temp)) if self._temp else None,
+            accel_mean_m_s2=(float(a_mean[0]), float(a_mean[1]), float(a_mean[2])),
         )
         self._windows.append(result)
         self._start_ns, self._gyro, self._accel, self._temp = None, [], [], []

@@ -1,0 +1,62 @@
+"""Position resets of :class:`robotd.fusion.ekf.PoseEkf`: the kidnap / push answer, marker
+poses, ``set_pose`` and ``set_heading`` (split off the filter class to keep files small)."""
+
+from __future__ import annotations
+
+import math
+
+from robotd.fusion import model as m
+from robotd.fusion.engine import EkfEngine
+from robotd.fusion.history import Event
+
+
+class PoseResets(EkfEngine):
+    """The handlers that move or re-seed the pose; see :class:`robotd.fusion.ekf.PoseEkf`."""
+
+    def _shift(self, offset: tuple[float, float]) -> None:
+        """Answer a consistent vision offset: move by it if large (kidnapped), else widen P."""
+        kf, p = self._kf, self.params
+        if math.hypot(*offset) >= p.kidnap_shift_m:
+            kf.x[m.X] += offset[0]
+            kf.x[m.Y] += offset[1]
+            kf.P[0:2, :] = 0.0
+            kf.P[:, 0:2] = 0.0
+            kf.P[0, 0] = kf.P[1, 1] = p.kidnap_sigma_m**2
+            self._source = "reinit"
+        else:  # pushed: let the next fixes pull the position over
+            kf.P[0, 0] += offset[0] ** 2 + p.kidnap_sigma_m**2 / 4
+            kf.P[1, 1] += offset[1] ** 2 + p.kidnap_sigma_m**2 / 4
+        self._vision.clear()
+
+    def _apply_pose(self, ev: Event, first: bool) -> bool:
+        z, r, source = ev.data
+        hx = self._kf.x[:3].copy()
+        ok, _ = self._update(m.H_POSE, hx, z, r, m.residual_pose, self.params.gate_chi2_pose)
+        if ok:
+            self._source = source
+        return ok
+
+    def _apply_set(self, ev: Event, first: bool) -> bool:
+        x, y, th = ev.data
+        kf, p = self._kf, self.params
+        kf.x[m.X], kf.x[m.Y], kf.x[m.TH] = x, y, th
+        kf.P[0:3, :] = 0.0
+        kf.P[:, 0:3] = 0.0
+        kf.P[0, 0] = kf.P[1, 1] = p.set_pose_sigma_m**2
+        kf.P[2, 2] = math.radians(p.set_pose_sigma_deg) ** 2
+        self._vision.clear()
+        self._gyro_offset = None  # the pose given wins over the gyro's reference
+        self._source = "set_pose"
+        if first:
+            self._kidnap.reset()
+        return True
+
+    def _apply_heading(self, ev: Event, first: bool) -> bool:
+        (th,) = ev.data
+        kf = self._kf
+        kf.x[m.TH] = th
+        kf.P[m.TH, :] = 0.0
+        kf.P[:, m.TH] = 0.0
+        kf.P[m.TH, m.TH] = math.radians(self.params.set_pose_sigma_deg) ** 2
+        self._gyro_offset = None
+        return True

@@ -1,0 +1,109 @@
+"""Bump and slip handling: the accelerometer tells the filter when the wheels lie."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robotd.config import load_config
+from robotd.fusion import PoseEkf
+from robotd.fusion.slip import RESUME, SKIP, UPDATE, SlipMonitor, SlipParams
+from robotd.sensors.imu.accel import PlanarAccel, chip_specific_force, planar_accel
+
+T0 = 1_000_000_000
+GYRO_NS = 5_000_000
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(env={})
+
+
+def _drive(ekf: PoseEkf, k0: int, n: int, v_wheels: float, accel: PlanarAccel) -> int:
+    """n gyro samples (200 Hz) with ``accel``; odometry at 100 Hz saying forward v_wheels."""
+    for k in range(k0, k0 + n):
+        t = T0 + k * GYRO_NS
+        ekf.update_gyro(t, 0.0, None, accel=accel)
+        if k % 2 == 0:
+            w = ekf.drive.wheel_speeds(0.0, v_wheels, 0.0, math.pi / 2)
+            ekf.update_wheels(t, w)
+    return k0 + n
+
+
+def test_a_collision_spike_widens_the_velocity_and_stops_trusting_the_wheels(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    quiet = PlanarAccel(0.0, 0.0)
+    k = _drive(ekf, 1, 400, 1.0, quiet)  # 2 s at 1 m/s forward (θ = π/2: +y_f)
+    p_before = ekf.covariance[4, 4]
+    assert ekf.state[4] == pytest.approx(1.0, abs=0.05)
+    # Hit head-on: the accelerometer saturates backwards, the robot stands, wheels spin on.
+    k = _drive(ekf, k, 3, 1.0, PlanarAccel(0.0, -39.0, saturated=True))
+    assert ekf.stats.bumps == 3 and ekf.stats.slip_events == 1
+    assert ekf.covariance[4, 4] > p_before + 0.5 * cfg.fusion.bump_dv_m_s**2
+    y_hit = ekf.state[1]
+    k = _drive(ekf, k, 100, 1.0, quiet)  # 0.5 s of wheels saying 1 m/s
+    assert ekf.stats.odo_skipped >= 45  # the wheels were not believed
+    # The velocity stayed where the accelerometer left it (1 m/s less the 0.6 m/s it
+    # measured), not where the spinning wheels put it: the position ran 0.2 m, not 0.5 m.
+    assert ekf.state[4] == pytest.approx(1.0 - 3 * 39.0 * 0.005, abs=0.05)
+    assert ekf.state[1] - y_hit < 0.3
+
+
+def test_slip_ends_when_the_wheels_agree_again(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    quiet = PlanarAccel(0.0, 0.0)
+    k = _drive(ekf, 1, 200, 0.0, quiet)
+    k = _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))  # shoved sideways
+    assert ekf._slip.active
+    skipped = ekf.stats.odo_skipped
+    k = _drive(ekf, k, 2 * (cfg.fusion.slip_end_samples + 2), 0.0, quiet)  # wheels stand
+    assert not ekf._slip.active
+    assert ekf.stats.odo_skipped - skipped < cfg.fusion.slip_end_samples + 2
+
+
+def test_without_an_accelerometer_nothing_changes(cfg) -> None:
+    a, b = PoseEkf.from_config(cfg), PoseEkf.from_config(cfg)
+    for e in (a, b):
+        e.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    for k in range(1, 200):
+        t = T0 + k * GYRO_NS
+        a.update_gyro(t, 0.01)
+        b.update_gyro(t, 0.01, accel=PlanarAccel(0.3, -0.2))  # not slipping: not used
+        if k % 2 == 0:
+            w = a.drive.wheel_speeds(0.2, 0.5, 0.01, a.state[2])
+            a.update_wheels(t, w)
+            b.update_wheels(t, w)
+    np.testing.assert_allclose(a.state, b.state, atol=1e-12)
+    assert b.stats.bumps == b.stats.slip_events == 0
+
+
+def test_slip_monitor_needs_a_streak_and_times_out() -> None:
+    p = SlipParams(chi2=10.0, start_samples=3, agree_m_s=0.1, end_samples=2, max_s=1.0,
+                   bump_dv_m_s=1.0)  # fmt: skip
+    s = SlipMonitor(p)
+    assert s.odometry(0, 50.0, 1.0, 0.02) == SKIP  # one outlier: skipped, no episode
+    assert s.odometry(1, 1.0, 0.0, 0.02) == UPDATE and not s.active
+    for i in range(3):
+        s.odometry(10 + i, 50.0, 1.0, 0.02)
+    assert s.active
+    assert s.odometry(20, 0.0, 0.5, 0.02) == SKIP
+    assert s.odometry(int(2e9), 0.0, 0.5, 0.02) == RESUME and s.timed_out
+    state = s.state()
+    s.bump(5)
+    s.restore(state)
+    assert not s.active
+
+
+def test_planar_accel_mounting_and_saturation() -> None:
+    up = planar_accel(chip_specific_force(1.0, -2.0, -1), -1)
+    assert (up.ax, up.ay, up.saturated) == pytest.approx((1.0, -2.0, False))
+    down = planar_accel(chip_specific_force(1.0, -2.0, 1), 1)
+    assert (down.ax, down.ay) == pytest.approx((1.0, -2.0))
+    hit = planar_accel((0.0, 4.0 * 9.80665, 9.8), -1)
+    assert hit.saturated
+    with pytest.raises(ValueError, match="z_sign"):
+        planar_accel((0, 0, 9.8), 0)
