@@ -107,3 +107,20 @@ def test_planar_accel_mounting_and_saturation() -> None:
     assert hit.saturated
     with pytest.raises(ValueError, match="z_sign"):
         planar_accel((0, 0, 9.8), 0)
+
+
+def test_imu_source_delivers_the_planar_accel_and_flags_a_hit() -> None:
+    from robotd.sensors.imu import McuImuSource
+
+    src = McuImuSource(bias_calibration_s=0.0, accel_range_g=4, z_sign=-1)
+    src.start()
+    try:
+        # ±4 g: 8192 counts per g. 0.5 g to the right, then a hit at the rail.
+        src.feed(0, (0, 0, 0), (4096, 0, 8192), 0, rx_t_ns=1)
+        src.feed(5000, (0, 0, 0), (0, -32768, 8192), 0, rx_t_ns=2)
+        a, b = src.drain()
+    finally:
+        src.close()
+    assert a.accel is not None and b.accel is not None
+    assert a.accel.ax == pytest.approx(0.5 * 9.80665, rel=1e-3) and not a.accel.saturated
+    assert b.accel.saturated and b.accel.ay < -30.0

@@ -104,6 +104,7 @@ class McuImuSource(ImuSource):
             raise ValueError(f"accel full scale {accel_range_g} g: must be 2, 4, 8 or 16")
         self._gyro_scale = math.radians(1.0) / R.GyroRange.from_dps(gyro_range_dps).lsb_per_dps
         self._accel_scale = STANDARD_GRAVITY_M_S2 / accel[accel_range_g].lsb_per_g
+        self.accel_range_g = float(accel_range_g)
         self._delay_ns = round(R.DLPF_GYRO_DELAY_S[dlpf_cfg] * 1e9)
         self.mapper = McuClockMapper(tick_hz=tick_hz, wrap_bits=wrap_bits)
         self.fed = 0

@@ -24,6 +24,7 @@ from robotd.errors import SensorTimeoutError
 from robotd.resource import StartedContext
 from robotd.sensors._handoff import Notifier
 from robotd.sensors.clock import MONOTONIC, Clock, rate_hz
+from robotd.sensors.imu.accel import PlanarAccel, planar_accel
 from robotd.sensors.imu.calibration import BiasCalibrator, CalibrationResult
 from robotd.sensors.imu.heading import HeadingEstimator
 from robotd.sensors.imu.mpu6050 import ImuReading
@@ -41,19 +42,23 @@ class GyroSample:
 
     ``rate_rad_s`` is dθ_f/dt in OUR convention (CCW positive, z_sign applied, bias removed);
     ``heading_rad`` is θ_f of eq. 7 after this sample; ``t_ns`` is when it was sensed
-    (``time.monotonic_ns`` scale, DLPF delay removed).
+    (``time.monotonic_ns`` scale, DLPF delay removed); ``accel`` the accelerometer's
+    robot-frame planar reading of the same instant (:mod:`robotd.sensors.imu.accel`), the
+    EKF's bump and slip cue.
     """
 
     t_ns: int
     rate_rad_s: float
     heading_rad: float | None = None
     temp_c: float | None = None
+    accel: PlanarAccel | None = None
 
 
 class ImuSource(StartedContext):
     """Base of the IMU backends: calibration, heading, delivery, stats. A context manager."""
 
     backend = "base"
+    accel_range_g = 4.0  # the accelerometer's full scale as configured (± g)
 
     def __init__(
         self,
@@ -100,7 +105,12 @@ class ImuSource(StartedContext):
                 continue
             gz = r.gyro_rad_s[2]
             heading = self.heading.update(r.t_ns, gz)
-            sample = GyroSample(r.t_ns, self.heading.rate_of(gz), heading, r.temp_c)
+            rest = self.calibration.accel_mean_m_s2 if self.calibration is not None else None
+            acc = planar_accel(
+                r.accel_m_s2, self.heading.z_sign, range_g=self.accel_range_g,
+                **({} if rest is None else {"rest_mean_m_s2": rest}),
+            )  # fmt: skip
+            sample = GyroSample(r.t_ns, self.heading.rate_of(gz), heading, r.temp_c, acc)
             with self._lock:
                 if len(self._queue) == self._queue.maxlen:
                     self.dropped += 1
