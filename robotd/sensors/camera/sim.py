@@ -32,7 +32,7 @@ from robotd.sensors.clock import MONOTONIC, Clock, wait_on
 RenderFn = Callable[[int], np.ndarray]
 RENDER_GUESS_NS: Final = 5_000_000  # before the first render is measured
 RENDER_EWMA: Final = 0.1  # weight of the newest render time in the estimate
-LEAD_MARGIN: Final = 1.5  # start this many render times early: load makes renders vary
+LEAD_MARGIN: Final = 2.5  # start this many render times early: load makes renders vary
 
 
 class SimFrameSource(FrameSource):
