@@ -267,6 +267,9 @@ class FusionSection:
     )
     slip_end_samples: int = opt(20, min=1, doc="agreeing odometry samples in a row to end slip")
     slip_max_s: float = opt(3.0, min=0.1, doc="odometry trusted again after this long a slip")
+    push_after_slip_s: float = opt(
+        0.0, min=0.0, doc="while slipping and this long after, a consistent offset is a push"
+    )
     bump_dv_m_s: float = opt(
         1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
     )

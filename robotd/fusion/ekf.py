@@ -348,7 +348,9 @@ class PoseEkf(PoseResets):
         if ev.shift is not None:
             self._shift(ev.shift)
         elif first:
-            verdict = self._kidnap.observe(ev.t_ns, y, ok, z)
+            after = p.push_after_slip_s
+            bumped = after > 0 and self._slip.recent(ev.t_ns, after)
+            verdict = self._kidnap.observe(ev.t_ns, y, ok, z, bumped=bumped)
             if verdict is not None:
                 self._kidnap.reset()
                 ev.shift = verdict.offset_xy

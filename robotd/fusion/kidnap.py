@@ -115,9 +115,15 @@ class KidnapDetector:
         self._log.clear()
 
     def observe(
-        self, t_ns: int, residual_xy: FloatArray, accepted: bool, z_xy: FloatArray | None = None
-    ) -> KidnapVerdict | None:
-        """Record one fix: residual (m) at capture time ``t_ns``, the fix itself ``z_xy`` (m)."""
+        self, t_ns: int, residual_xy: FloatArray, accepted: bool, z_xy: FloatArray | None = None,
+        *, bumped: bool = False,
+    ) -> KidnapVerdict | None:  # fmt: skip
+        """Record one fix: residual (m) at capture time ``t_ns``, the fix itself ``z_xy`` (m).
+
+        ``bumped``: the wheels were just found slipping (a collision, a shove): a moderate
+        consistent offset is then what the odometry's failure predicts, so a push needs no
+        more than a kidnapping does (no span across cells, the ordinary spread).
+        """
         rx, ry = float(residual_xy[0]), float(residual_xy[1])
         zx, zy = (math.nan, math.nan) if z_xy is None else (float(z_xy[0]), float(z_xy[1]))
         agrees = accepted and max(abs(rx), abs(ry)) < self.min_offset_m
@@ -139,7 +145,7 @@ class KidnapDetector:
             return None
         if self._mirror_like(spread):
             return None
-        if math.hypot(*med) < self.shift_m:  # a push, not a kidnapping: be stricter
+        if math.hypot(*med) < self.shift_m and not bumped:  # a push, not a kidnapping: stricter
             z = np.asarray([(a, b) for _, ok, _, _, a, b in self._log if not ok])
             span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
             if span < self.min_span_m or spread > self.push_spread_m:

@@ -52,14 +52,19 @@ class SlipMonitor:
         self.since_ns = 0
         self.bad = 0  # odometry samples over the gate in a row (not slipping yet)
         self.agree = 0  # agreeing samples in a row (slipping)
+        self.ended_ns: int | None = None  # when the last episode ended
 
-    def state(self) -> tuple[bool, int, int, int]:
+    def state(self) -> tuple[bool, int, int, int, int | None]:
         """The state as a tuple (for snapshots)."""
-        return (self.active, self.since_ns, self.bad, self.agree)
+        return (self.active, self.since_ns, self.bad, self.agree, self.ended_ns)
 
-    def restore(self, state: tuple[bool, int, int, int]) -> None:
+    def restore(self, state: tuple[bool, int, int, int, int | None]) -> None:
         """Back to a :meth:`state` tuple."""
-        self.active, self.since_ns, self.bad, self.agree = state
+        self.active, self.since_ns, self.bad, self.agree, self.ended_ns = state
+
+    def recent(self, t_ns: int, after_s: float) -> bool:
+        """True while slipping or within ``after_s`` seconds after the last episode ended."""
+        return self.active or (self.ended_ns is not None and t_ns - self.ended_ns < after_s * 1e9)
 
     def bump(self, t_ns: int) -> bool:
         """A saturated accelerometer sample at ``t_ns``; True when it starts an episode."""
@@ -94,7 +99,7 @@ class SlipMonitor:
             self.agree = 0
         if self.agree >= p.end_samples or (t_ns - self.since_ns) / 1e9 >= p.max_s:
             self.timed_out = self.agree < p.end_samples
-            self.active, self.agree, self.bad = False, 0, 0
+            self.active, self.agree, self.bad, self.ended_ns = False, 0, 0, t_ns
             return RESUME
         return SKIP
 

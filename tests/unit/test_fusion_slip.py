@@ -124,3 +124,42 @@ def test_imu_source_delivers_the_planar_accel_and_flags_a_hit() -> None:
     assert a.accel is not None and b.accel is not None
     assert a.accel.ax == pytest.approx(0.5 * 9.80665, rel=1e-3) and not a.accel.saturated
     assert b.accel.saturated and b.accel.ay < -30.0
+
+
+def test_after_a_bump_a_one_cell_offset_streak_is_a_push_but_outliers_are_not() -> None:
+    from robotd.fusion.kidnap import KidnapDetector
+
+    ms = 1_000_000
+
+    def det() -> KidnapDetector:
+        return KidnapDetector(
+            window_s=2.0, min_rejects=6, reject_frac=0.75, spread_m=0.4, min_offset_m=0.45,
+            shift_m=1.0,
+        )  # fmt: skip
+
+    # 0.6 m off from fixes of one cell: without a bump a possible wrong-cell streak...
+    quiet, bumped = det(), det()
+    fix, off = np.array([1.125, 2.0]), np.array([0.6, 0.05])
+    assert all(quiet.observe(k * 80 * ms, off, True, fix) is None for k in range(20))
+    # ...after one, what the slipping wheels predict: a push within min_rejects fixes.
+    out = [bumped.observe(k * 80 * ms, off, True, fix, bumped=True) for k in range(6)]
+    assert out[:5] == [None] * 5 and out[5] is not None
+    assert out[5].offset_xy == pytest.approx((0.6, 0.05))
+    # Scattered wrong cells stay outliers, bump or not.
+    scattered, rng = det(), np.random.default_rng(3)
+    for k in range(100):
+        r = rng.uniform(-3, 3, 2) if k % 3 == 0 else rng.normal(0, 0.1, 2)
+        ok = k % 3 != 0
+        assert scattered.observe(k * 80 * ms, r, ok, rng.uniform(0, 6, 2), bumped=True) is None
+
+
+def test_a_single_wrong_cell_is_refused_even_while_slipping(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    k = _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))
+    assert ekf._slip.active
+    t = T0 + k * GYRO_NS
+    far = ekf.update_position(t, (5.2, 6.3), np.eye(2) * 0.05)  # a cell 3 m away
+    assert not far
+    assert math.hypot(ekf.state[0] - 3.0, ekf.state[1] - 4.0) < 0.1
