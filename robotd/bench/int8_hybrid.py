@@ -25,13 +25,17 @@ from typing import Any
 
 import numpy as np
 
+PLAIN_OPS = ("Conv", "Gemm", "MatMul")  # the quantiser's usual choice
+FUSED_OPS = (*PLAIN_OPS, "Relu", "MaxPool")  # no float island between the convolutions
 
-def quantize_fused(src: Path, dst: Path, reader: Any) -> Path:
-    """Static int8 of ``src`` (QOperator, per-channel s8 weights, u8 activations).
 
-    ``reader``: an onnxruntime ``CalibrationDataReader``. Relu and MaxPool are quantised
-    too, so no float island is left between the convolutions.
-    """
+def quantize(
+    src: Path, dst: Path, reader: Any, *, qdq: bool = False, ops: tuple[str, ...] = PLAIN_OPS
+) -> Path:
+    """Static int8 of ``src``: per-channel s8 weights, min-max calibration on ``reader``
+    (an onnxruntime ``CalibrationDataReader``); QOperator with u8 activations, or QDQ with
+    s8 activations (QDQ with unsigned ones left Dequantize/Quantize pairs around every
+    pool on onnxruntime 1.32, 20 % slower than float32; signed ones fuse cleanly)."""
     from onnxruntime.quantization import (
         CalibrationMethod,
         QuantFormat,
@@ -48,14 +52,19 @@ def quantize_fused(src: Path, dst: Path, reader: Any) -> Path:
             str(pre),
             str(dst),
             reader,
-            quant_format=QuantFormat.QOperator,
+            quant_format=QuantFormat.QDQ if qdq else QuantFormat.QOperator,
             per_channel=True,
-            activation_type=QuantType.QUInt8,
+            activation_type=QuantType.QInt8 if qdq else QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             calibrate_method=CalibrationMethod.MinMax,
-            op_types_to_quantize=["Conv", "Gemm", "MatMul", "Relu", "MaxPool"],
+            op_types_to_quantize=list(ops),
         )
     return dst
+
+
+def quantize_fused(src: Path, dst: Path, reader: Any) -> Path:
+    """:func:`quantize` (QOperator) with Relu and MaxPool quantised too."""
+    return quantize(src, dst, reader, ops=FUSED_OPS)
 
 
 def first_conv_float(int8_path: Path, fp32_path: Path, dst: Path) -> Path:

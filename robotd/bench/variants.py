@@ -30,13 +30,12 @@ import argparse
 import json
 import math
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
 
-from robotd.bench.int8_hybrid import FeedReader, make_int8_hybrid
+from robotd.bench.int8_hybrid import FeedReader, make_int8_hybrid, quantize
 from robotd.config import Config
 from robotd.vision.model_meta import INPUT_HEADING, INPUT_IMAGE, META_KEY
 
@@ -96,36 +95,7 @@ def _meta_json(path: Path) -> str:
 def _quantize_static(
     src: Path, dst: Path, feeds: list[dict[str, np.ndarray]], *, qdq: bool
 ) -> None:
-    from onnxruntime.quantization import (
-        CalibrationDataReader,
-        CalibrationMethod,
-        QuantFormat,
-        QuantType,
-        quant_pre_process,
-        quantize_static,
-    )
-
-    class Reader(FeedReader, CalibrationDataReader):
-        pass
-
-    with tempfile.TemporaryDirectory(prefix="robotd-quant-") as tmp:
-        pre = Path(tmp) / "pre.onnx"
-        # shape inference + constant folding first, as onnxruntime's quantiser advises
-        quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
-        quantize_static(
-            str(pre),
-            str(dst),
-            Reader(feeds),
-            quant_format=QuantFormat.QDQ if qdq else QuantFormat.QOperator,
-            per_channel=True,
-            # QDQ with unsigned activations leaves DequantizeLinear/QuantizeLinear pairs
-            # around every pool on onnxruntime 1.32 (measured 20 % slower than float32);
-            # signed activations fuse cleanly.
-            activation_type=QuantType.QInt8 if qdq else QuantType.QUInt8,
-            weight_type=QuantType.QInt8,
-            calibrate_method=CalibrationMethod.MinMax,
-            op_types_to_quantize=["Conv", "Gemm", "MatMul"],
-        )
+    quantize(src, dst, FeedReader(feeds), qdq=qdq)
 
 
 def make_int8_static(src: Path, dst: Path, feeds: list[dict[str, np.ndarray]]) -> Path:
