@@ -295,9 +295,8 @@ class PoseEkf(PoseResets):
         if accel is not None:
             self._accel_in = (ev.t_ns, accel[0], accel[1])
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
-                dv2 = p.bump_dv_m_s**2
-                self._kf.P[m.U, m.U] += dv2
-                self._kf.P[m.V, m.V] += dv2
+                self._bump(accel[0], accel[1])
+                self._accel_in = (ev.t_ns, 0.0, 0.0)  # the clipped value is no measurement
                 if self._slip.bump(ev.t_ns) and first:
                     self.stats.slip_events += 1
                 if first:

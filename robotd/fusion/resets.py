@@ -1,5 +1,6 @@
-"""Position resets of :class:`robotd.fusion.ekf.PoseEkf`: the kidnap / push answer, marker
-poses, ``set_pose`` and ``set_heading`` (split off the filter class to keep files small)."""
+"""Resets of :class:`robotd.fusion.ekf.PoseEkf`: the kidnap / push answer, marker poses,
+``set_pose``, ``set_heading`` and the velocity after a bump (split off the filter class to
+keep files small)."""
 
 from __future__ import annotations
 
@@ -60,3 +61,19 @@ class PoseResets(EkfEngine):
         kf.P[m.TH, m.TH] = math.radians(self.params.set_pose_sigma_deg) ** 2
         self._gyro_offset = None
         return True
+
+    def _bump(self, ax: float, ay: float) -> None:
+        """A saturated hit along (ax, ay) (robot frame): the most likely outcome of a hard
+        impact is that the motion into the obstacle stopped (an inelastic collision), so the
+        velocity component against the hit goes; what else happened is unknown, so the
+        velocity is widened by ``bump_dv_m_s`` per axis."""
+        kf, norm = self._kf, math.hypot(ax, ay)
+        if norm > 0:
+            nx, ny = ax / norm, ay / norm
+            vn = kf.x[m.U] * nx + kf.x[m.V] * ny
+            if vn < 0:
+                kf.x[m.U] -= vn * nx
+                kf.x[m.V] -= vn * ny
+        dv2 = self.params.bump_dv_m_s**2
+        kf.P[m.U, m.U] += dv2
+        kf.P[m.V, m.V] += dv2

@@ -46,10 +46,10 @@ def test_a_collision_spike_widens_the_velocity_and_stops_trusting_the_wheels(cfg
     y_hit = ekf.state[1]
     k = _drive(ekf, k, 100, 1.0, quiet)  # 0.5 s of wheels saying 1 m/s
     assert ekf.stats.odo_skipped >= 45  # the wheels were not believed
-    # The velocity stayed where the accelerometer left it (1 m/s less the 0.6 m/s it
-    # measured), not where the spinning wheels put it: the position ran 0.2 m, not 0.5 m.
-    assert ekf.state[4] == pytest.approx(1.0 - 3 * 39.0 * 0.005, abs=0.05)
-    assert ekf.state[1] - y_hit < 0.3
+    # A head-on hit beyond the sensor's range stops the motion into the obstacle; the
+    # spinning wheels do not start it again: the position stays, it does not run 0.5 m.
+    assert ekf.state[4] == pytest.approx(0.0, abs=0.05)
+    assert ekf.state[1] - y_hit < 0.05
 
 
 def test_slip_ends_when_the_wheels_agree_again(cfg) -> None:
@@ -163,3 +163,13 @@ def test_a_single_wrong_cell_is_refused_even_while_slipping(cfg) -> None:
     far = ekf.update_position(t, (5.2, 6.3), np.eye(2) * 0.05)  # a cell 3 m away
     assert not far
     assert math.hypot(ekf.state[0] - 3.0, ekf.state[1] - 4.0) < 0.1
+
+
+def test_a_side_hit_stops_only_the_motion_into_it(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 400, 1.0, PlanarAccel(0.0, 0.0))
+    ekf._kf.x[3] = -0.5  # also drifting left (x_r < 0) into something on the left
+    _drive(ekf, k, 1, 1.0, PlanarAccel(39.0, 0.0, saturated=True))  # hit from the left
+    u, v = ekf.state[3], ekf.state[4]
+    assert u == pytest.approx(0.0, abs=0.02) and v == pytest.approx(1.0, abs=0.05)
