@@ -56,9 +56,15 @@ TARGETS: Final = {
 
 
 def bench_config(**sections: dict[str, Any]) -> Config:
-    """The simulated robot on free local ports (the benchmark must not collide with a daemon)."""
+    """The simulated robot on free local ports (the benchmark must not collide with a daemon).
+
+    Its process runs SCHED_IDLE (``sim.process_sched``): it stands in for the camera,
+    MCU and motors, which take no CPU from the robot's computer; the daemon is measured,
+    not the simulator.
+    """
     cfg = load_config(env={}, overrides=["net.pub_endpoint=tcp://127.0.0.1:*",
-                                          "net.cmd_endpoint=tcp://127.0.0.1:*"])  # fmt: skip
+                                          "net.cmd_endpoint=tcp://127.0.0.1:*",
+                                          "sim.process_sched=idle"])  # fmt: skip
     for name, values in sections.items():
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
     return cfg

@@ -331,6 +331,11 @@ class SimSection:
     slip_frac: float = opt(0.03, min=0.0, max=0.5, doc="body slower than the wheels by this share")
     traction_accel_m_s2: float = opt(6.0, min=0.1, max=50.0, doc="harder and the wheels spin")
     slip_noise: float = opt(0.02, min=0.0, max=0.5, doc="random slip, share of the speed")
+    process_sched: str = opt(
+        "nice",
+        choices=("nice", "idle"),
+        doc="the simulated robot's process: nice 10, or SCHED_IDLE (only spare CPU)",
+    )
     camera_render_ahead: bool = opt(
         True, doc="render each frame just before its capture time (robotd.sensors.camera.sim)"
     )

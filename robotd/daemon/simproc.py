@@ -60,10 +60,14 @@ def _child_main(
 
     # The simulator stands in for hardware that costs the robot's computer nothing: one
     # render thread (4-8 ms a frame, drawn ahead of capture) instead of OpenCV's pool over
-    # both cores, at a lower priority, so the daemon's threads are not queued behind the
-    # renderer (control jitter p99 1.6-2.8 -> 1.3-2.3 ms, normal scheduling, 2 cores).
+    # both cores, at a lower priority. ``sim.process_sched = "idle"`` (the benchmark) goes
+    # further: SCHED_IDLE runs it only on CPU the daemon leaves, and any waking daemon
+    # thread preempts it at once (control jitter p99 1.8-2.5 -> 1.1-1.6 ms, 2 cores).
+    # Not the default: a loaded machine could starve it past the MCU's 200 ms watchdog.
     cv2.setNumThreads(SIM_RENDER_THREADS)
     os.nice(SIM_NICE)
+    if cfg.sim.process_sched == "idle":
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         h, w = cfg.camera.height, cfg.camera.width
