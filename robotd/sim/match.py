@@ -43,6 +43,7 @@ from robotd.config.schema import Config
 from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimiter
 from robotd.field import Grid, field_preset
 from robotd.fusion import PoseEkf
+from robotd.sensors.imu.calibration import MAX_WINDOWS as CAL_MAX_WINDOWS
 from robotd.sim.match_report import MatchTrace, summarize, write_plot
 from robotd.sim.match_sensors import Gyro, Odometer, mean_body_accel
 
@@ -227,7 +228,14 @@ class _MatchRig:
         start = self.ref.pose_at(0.0)
         self.world.kidnap(*start)
         n_cal = math.ceil((self.cfg.imu.bias_calibration_s + CALIBRATION_MARGIN_S) / PHYSICS_DT_S)
-        for _ in range(n_cal):
+        # A robot bumped while it stands (another robot drives into it) fails the
+        # calibration's stillness test: stand on until a still window (or the last allowed).
+        n_max = n_cal + (CAL_MAX_WINDOWS + 1) * math.ceil(
+            self.cfg.imu.bias_calibration_s / PHYSICS_DT_S
+        )
+        for k in range(n_max):
+            if k >= n_cal and self.gyro.calibrated:
+                break
             self.mcu.handle(
                 m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
             )
