@@ -74,6 +74,11 @@ class SlipMonitor:
         self.agree = 0
         return started
 
+    def end(self, t_ns: int) -> None:
+        """End the episode now (the filter re-initialised its position and velocity)."""
+        if self.active:
+            self.active, self.agree, self.bad, self.ended_ns = False, 0, 0, t_ns
+
     def odometry(self, t_ns: int, d2: float, miss_m_s: float, noise_m_s: float) -> str:
         """Decide about one odometry sample at ``t_ns``.
 
