@@ -173,3 +173,15 @@ def test_a_side_hit_stops_only_the_motion_into_it(cfg) -> None:
     _drive(ekf, k, 1, 1.0, PlanarAccel(39.0, 0.0, saturated=True))  # hit from the left
     u, v = ekf.state[3], ekf.state[4]
     assert u == pytest.approx(0.0, abs=0.02) and v == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_kidnap_verdict_while_slipping_forgets_the_velocity_and_ends_the_episode(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))
+    ekf._kf.P[0, 3] = ekf._kf.P[3, 0] = 0.3  # as if fixes had taught the velocity
+    ekf._shift((2.0, 1.5))  # picked up and put down 2.5 m away
+    p = ekf.covariance
+    assert not ekf._slip.active
+    assert p[3, 3] == pytest.approx(cfg.fusion.bump_dv_m_s**2) and p[0, 3] == 0.0
