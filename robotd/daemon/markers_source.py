@@ -35,9 +35,10 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 
 from robotd.config import Config
+from robotd.daemon.frames import next_frame, same_image
 from robotd.daemon.markers_fix import Mount, RejectStreak, ekf_covariance
 from robotd.daemon.supervisor import raise_if_cancelling
-from robotd.errors import ConfigError, HardwareError, SensorTimeoutError
+from robotd.errors import ConfigError, HardwareError
 from robotd.net.schema import SCHEMA_VERSION, TOPIC_MARKERS
 
 if TYPE_CHECKING:
@@ -178,18 +179,10 @@ class MarkersTask:
         try:
             while True:
                 raise_if_cancelling()
-                try:
-                    frame = await camera.next_frame(timeout_s=timeout)
-                except SensorTimeoutError as err:
-                    cam_comp.failed(str(err))
-                    cam_comp.fault("frame_timeouts")
+                frame = await next_frame(camera, cam_comp, timeout, "360 camera")
+                if frame is None:
                     continue
-                except HardwareError as err:  # the source gave up: restart it (supervisor)
-                    cam_comp.failed(f"360 camera lost: {err}")
-                    cam_comp.fault("camera_lost")
-                    raise
                 received_ns = time.monotonic_ns()
-                cam_comp.tick("frames")
                 if self._frozen(frame.image):
                     cam_comp.fault("frozen_frames")
                     continue  # a repeated view at a new time would pin a moving robot
@@ -212,13 +205,7 @@ class MarkersTask:
 
     def _frozen(self, image: np.ndarray) -> bool:
         prev, self._prev = self._prev, image
-        s = FROZEN_STRIDE
-        return bool(
-            prev is not None
-            and prev.shape == image.shape
-            and np.array_equal(prev[::s, ::s], image[::s, ::s])
-            and np.array_equal(prev, image)
-        )
+        return same_image(prev, image, FROZEN_STRIDE)
 
     def _set_prior(self, t_ns: int) -> None:
         """Give the localizer the filter's pose at ``t_ns`` when the filter is sure of it."""

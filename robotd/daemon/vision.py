@@ -25,8 +25,9 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 
 from robotd.config import Config
+from robotd.daemon.frames import next_frame, same_image
 from robotd.daemon.supervisor import raise_if_cancelling
-from robotd.errors import HardwareError, ModelError, SensorTimeoutError
+from robotd.errors import HardwareError, ModelError
 from robotd.net.schema import SCHEMA_VERSION, TOPIC_CNN
 
 if TYPE_CHECKING:
@@ -140,18 +141,10 @@ class VisionTask:
         try:
             while True:
                 raise_if_cancelling()
-                try:
-                    frame = await camera.next_frame(timeout_s=timeout)
-                except SensorTimeoutError as err:
-                    cam_comp.failed(str(err))
-                    cam_comp.fault("frame_timeouts")
+                frame = await next_frame(camera, cam_comp, timeout, "camera")
+                if frame is None:
                     continue
-                except HardwareError as err:  # the source gave up: restart it (supervisor)
-                    cam_comp.failed(f"camera lost: {err}")
-                    cam_comp.fault("camera_lost")
-                    raise
                 received_ns = time.monotonic_ns()
-                cam_comp.tick("frames")
                 if self._frozen(frame):
                     cam_comp.fault("frozen_frames")
                     if self.frozen_run >= FROZEN_FRAMES:
@@ -179,17 +172,9 @@ class VisionTask:
     def _frozen(self, frame: Frame) -> bool:
         """Whether ``frame`` repeats the previous image exactly (sensor noise never does)."""
         prev, self._prev_image = self._prev_image, frame.image
-        same = (
-            prev is not None
-            and prev.shape == frame.image.shape
-            and np.array_equal(
-                prev[::FROZEN_STRIDE, ::FROZEN_STRIDE],
-                frame.image[::FROZEN_STRIDE, ::FROZEN_STRIDE],
-            )
-            and np.array_equal(prev, frame.image)
-        )
+        same = same_image(prev, frame.image, FROZEN_STRIDE)
         self.frozen_run = self.frozen_run + 1 if same else 0
-        return bool(same)
+        return same
 
     async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None
