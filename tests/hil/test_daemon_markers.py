@@ -25,6 +25,7 @@ from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
 from robotd.net.schema import load_schema
 from robotd.vision.cnn import resolve_model_path
+from tests.waiting import wait_for_condition
 
 WAIT_S = 8.0
 # 1024 x 512 at 4 Hz: from the middle of the field all ten markers are read (the default
@@ -35,12 +36,7 @@ HEADING_TOL_DEG = 1.0
 
 
 async def until(predicate, timeout_s: float = WAIT_S, what: str = "condition") -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout_s
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.02)
+    await wait_for_condition(predicate, timeout_s, what)
 
 
 def sim_config(*extra: str):

@@ -28,6 +28,7 @@ from robotd.daemon.service import Daemon
 from robotd.net.commands import request
 from robotd.net.schema import load_schema
 from robotd.sim.fake_mpu6050 import FakeMPU6050
+from tests.waiting import wait_for_condition
 
 jsonschema = pytest.importorskip("jsonschema", reason="pip install jsonschema (dev extra)")
 
@@ -56,12 +57,7 @@ class Rig:
 
 
 async def until(predicate, timeout_s: float = WAIT_S, what: str = "condition") -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout_s
-    while not predicate():
-        if loop.time() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.02)
+    await wait_for_condition(predicate, timeout_s, what)
 
 
 def hil_config(port: Path, *extra: str):

@@ -37,6 +37,7 @@ from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.service import Daemon
 from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
+from tests.waiting import wait_for_condition
 
 START_S = 30.0  # start-up on a loaded 2-core machine: model load, renderer, gyro calibration
 WAIT_S = 10.0  # generous: the machine is shared, and these are bounds, not targets
@@ -224,12 +225,7 @@ async def until(
     predicate: Callable[[], bool], timeout_s: float = WAIT_S, what: str = "condition"
 ) -> float:
     """Wait for ``predicate``; return the seconds it took (AssertionError on timeout)."""
-    t0 = time.monotonic()
-    while not predicate():
-        if time.monotonic() - t0 > timeout_s:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        await asyncio.sleep(0.02)
-    return time.monotonic() - t0
+    return await wait_for_condition(predicate, timeout_s, what)
 
 
 async def _listen_health(rig: DaemonRig, endpoint: str) -> None:
