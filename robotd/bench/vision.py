@@ -46,10 +46,6 @@ def _frame(cfg: Config) -> np.ndarray:
         return img
 
 
-def _session(path: Path, threads: int) -> Any:
-    return open_cpu_session(path, threads=threads)
-
-
 def paper360_fp32() -> Path:
     """The untrained 360x360 paper network as ONNX (exported once into the cache)."""
     path = CACHE / "paper360-untrained-fp32.onnx"
@@ -103,7 +99,7 @@ def paper360_int8_hybrid() -> Path:
 
 def _cnn360(which: Callable[[], Path]) -> Callable[[], Callable[[], Any]]:
     def setup() -> Callable[[], Any]:
-        session = _session(which(), threads=2)
+        session = open_cpu_session(which(), threads=2)
         x = np.random.default_rng(0).random((1, 3, PAPER_PX, PAPER_PX), dtype=np.float32)
         return lambda: session.run(None, {"image": x})
 
