@@ -65,6 +65,11 @@ class ImuSection:
     address: int = opt(0x68, choices=(0x68, 0x69), doc="0x68 with AD0 low, 0x69 high")
     rate_hz: float = opt(const.IMU_RATE_HZ, min=200.0, max=1000.0)
     gyro_range_dps: int = opt(500, choices=(250, 500, 1000, 2000))
+    accel_range_g: int = opt(
+        16,
+        choices=(2, 4, 8, 16),
+        doc="accelerometer full scale (±g): collisions read as bumps; backend mcu: the firmware's",
+    )
     dlpf_cfg: int = opt(3, min=0, max=6, doc="CONFIG register DLPF_CFG (3 = 44 Hz gyro)")
     z_sign: int = opt(-1, choices=(-1, 1), doc="sign from chip z to the paper's clockwise θ_sz")
     bias_calibration_s: float = opt(const.IMU_BIAS_CALIBRATION_S, min=0.0, max=30.0)
@@ -226,7 +231,7 @@ class FusionSection:
         doc="share of the gain CNN fixes may apply to heading, gyro bias, turn scale",
     )
     vision_min_p_local: float = opt(
-        0.3, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used"
+        0.8, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used"
     )
     vision_off_grid_m: float = opt(
         0.15, min=0.0, doc="no CNN fixes while the robot is this far outside the cell grid"
@@ -272,6 +277,18 @@ class FusionSection:
     )
     bump_dv_m_s: float = opt(
         1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
+    )
+    vision_velocity_coupling_slip: float = opt(
+        0.0,
+        min=0.0,
+        max=1.0,
+        doc="while slipping, share of the gain vision fixes may apply to the velocity",
+    )
+    bump_accel_m_s2: float = opt(
+        40.0, min=1.0, doc="an acceleration over this (no drive makes it) is a hit: slip starts"
+    )
+    slip_max_residual_m: float = opt(
+        1.5, min=0.1, doc="while slipping, vision fixes further than this off are refused"
     )
 
 

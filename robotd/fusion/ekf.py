@@ -301,6 +301,14 @@ class PoseEkf(PoseResets):
                     self.stats.slip_events += 1
                 if first:
                     self.stats.bumps += 1
+            elif math.hypot(accel[0], accel[1]) > p.bump_accel_m_s2:
+                # A hit the sensor could still measure: harder than the drive can push, so
+                # the wheels are not what moves the body now. The accelerometer takes over
+                # the velocity from this very sample on (its impulse included).
+                if self._slip.bump(ev.t_ns) and first:
+                    self.stats.slip_events += 1
+                if first:
+                    self.stats.hits += 1
         if not (math.isfinite(rate) and abs(rate) < self.gyro_limit_rad_s):
             return False  # saturated or garbage: the previous input keeps turning the heading
         self._gyro_in = (ev.t_ns, rate)
@@ -337,10 +345,24 @@ class PoseEkf(PoseResets):
         d = np.sqrt(self._inflation(source, ev.t_ns))
         r_use = r_rep * (d[:, None] * d[None, :])
         hx = self._kf.x[:2].copy()
-        ok, y = self._update(
-            m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep,
-            damp=self._vision_damp,
-        )  # fmt: skip
+        if self._slip.active and math.hypot(z[0] - hx[0], z[1] - hx[1]) > p.slip_max_residual_m:
+            # While slipping the position is uncertain enough for the gate to pass fixes
+            # metres off, and the robot shoving ours hides much of the image: the CNN then
+            # names far-off cells, one of which would drag position and velocity away. A
+            # far offset that persists is the kidnap test's business (fed below).
+            ok, y = False, z - hx
+        else:
+            damp = self._vision_damp
+            if self._slip.active:
+                # While slipping the accelerometer carries the velocity well (it felt the
+                # hit); cell-level fixes near an opponent that hides half the image are
+                # off by tenths of a metre, and through the position-velocity correlation
+                # the episode built up each would add tenths of a m/s that nothing
+                # corrects before the episode ends.
+                damp = self._vision_damp_slip
+            ok, y = self._update(
+                m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep, damp=damp,
+            )  # fmt: skip
         if ok:
             self._vision[source] = (ev.t_ns, self._odometer.copy())
             self._source = source

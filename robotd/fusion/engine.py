@@ -131,6 +131,8 @@ class EkfEngine:
         # turn scale) that the gyro knows far better. Those gain rows are damped.
         self._vision_damp = np.ones(m.DIM_X)
         self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
+        self._vision_damp_slip = self._vision_damp.copy()
+        self._vision_damp_slip[[m.U, m.V]] = params.vision_velocity_coupling_slip
         # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
         # bias-heading correlation it also rewrites the heading as if the new bias had held
         # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.

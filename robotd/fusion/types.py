@@ -57,6 +57,7 @@ class FusionStats:
     off_grid: int = 0  # CNN results refused because the robot is off the cell grid
     still_updates: int = 0  # odometry samples applied as zero-velocity updates (replays too)
     bumps: int = 0  # saturated accelerometer samples (collisions)
+    hits: int = 0  # accelerometer samples over bump_accel_m_s2 within range (collisions)
     slip_events: int = 0  # episodes of odometry disagreeing with the accelerometer
     odo_skipped: int = 0  # odometry samples not used while slipping
 
@@ -88,5 +89,6 @@ class FusionStats:
             "still_updates": self.still_updates,
             "bumps": self.bumps,
             "slip_events": self.slip_events,
+            "hits": self.hits,
             "odo_skipped": self.odo_skipped,
         }

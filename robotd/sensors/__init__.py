@@ -65,6 +65,7 @@ def open_imu(
     if cfg.backend == "mcu":
         return cls(
             gyro_range_dps=cfg.gyro_range_dps,
+            accel_range_g=cfg.accel_range_g,
             z_sign=cfg.z_sign,
             rate_hz=cfg.rate_hz,
             bias_calibration_s=cfg.bias_calibration_s,
@@ -84,6 +85,7 @@ def open_imu(
         address=cfg.address,
         rate_hz=cfg.rate_hz,
         gyro_range_dps=cfg.gyro_range_dps,
+        accel_range_g=cfg.accel_range_g,
         dlpf_cfg=cfg.dlpf_cfg,
         use_fifo=cfg.read_mode == "fifo",
         clock=clock,

@@ -236,11 +236,12 @@ class FakeMPU6050:
         return (v[0], v[1], v[2]), (v[4], v[5], v[6]), v[3]
 
     def init_like_firmware(
-        self, fs_sel: int = 1, dlpf_cfg: int = 3, smplrt_div: int = 4, afs_sel: int = 1
+        self, fs_sel: int = 1, dlpf_cfg: int = 3, smplrt_div: int = 4, afs_sel: int = 3
     ) -> None:
         """The register writes a microcontroller firmware does at boot (for the sim MCU).
 
-        Defaults match our driver: ±500 °/s, DLPF 42 Hz, 200 Hz, ±4 g.
+        Defaults match our driver and firmware_iface/firmware/src/imu_avr.c: ±500 °/s,
+        DLPF 42 Hz, 200 Hz, ±16 g.
         """
         self.write_byte_data(self.address, PWR_MGMT_1, 0x80)
         self._reset_until_ns = 0  # firmware waits out the reset

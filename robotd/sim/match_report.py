@@ -150,6 +150,7 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "still_updates": trace.ekf_stats.get("still_updates"),
         "push_resets": trace.ekf_stats.get("pushes"),
         "bumps": trace.ekf_stats.get("bumps"),
+        "hits": trace.ekf_stats.get("hits"),
         "slip_events": trace.ekf_stats.get("slip_events"),
         "odo_skipped": trace.ekf_stats.get("odo_skipped"),
         "wall_s": trace.wall_s,

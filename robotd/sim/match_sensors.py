@@ -55,7 +55,7 @@ class Gyro:
         self.chip.set_motion_fn(motion)
         self.driver = Mpu6050(
             self.chip, rate_hz=cfg.imu.rate_hz, gyro_range_dps=cfg.imu.gyro_range_dps,
-            dlpf_cfg=cfg.imu.dlpf_cfg, clock=clock,
+            accel_range_g=cfg.imu.accel_range_g, dlpf_cfg=cfg.imu.dlpf_cfg, clock=clock,
         )  # fmt: skip
         self.driver.configure()
         self.calibrator = BiasCalibrator(cfg.imu.bias_calibration_s)
@@ -81,7 +81,10 @@ class Gyro:
                     self.calibrated = True
                 continue
             theta = self.heading.update(r.t_ns, r.gyro_rad_s[2])
-            acc = planar_accel(r.accel_m_s2, self.z_sign, rest_mean_m_s2=self.accel_rest)
+            acc = planar_accel(
+                r.accel_m_s2, self.z_sign, rest_mean_m_s2=self.accel_rest,
+                range_g=self.driver.accel_range_g,
+            )  # fmt: skip
             out.append((r.t_ns, self.heading.rate_of(r.gyro_rad_s[2]), theta, acc))
         return out
 

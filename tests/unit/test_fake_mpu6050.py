@@ -273,7 +273,7 @@ def test_read_raw_matches_burst_and_firmware_init() -> None:
     clock.advance(0.01)
     accel, gyro, temp = fake.read_raw()
     assert gyro == (0, 0, round(10 * 65.5))
-    assert accel == (0, 0, 8192)
+    assert accel == (0, 0, 2048)  # ±16 g, as firmware_iface/firmware/src/imu_avr.c sets it
     assert [*accel, temp, *gyro] == burst(fake)
 
 

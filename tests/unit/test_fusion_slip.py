@@ -185,3 +185,56 @@ def test_a_kidnap_verdict_while_slipping_forgets_the_velocity_and_ends_the_episo
     p = ekf.covariance
     assert not ekf._slip.active
     assert p[3, 3] == pytest.approx(cfg.fusion.bump_dv_m_s**2) and p[0, 3] == 0.0
+
+
+def test_a_hit_within_range_starts_slip_and_its_impulse_moves_the_velocity(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    # Shoved to the right (+x_r): 60 m/s² for one 5 ms sample = 0.3 m/s, within ±16 g.
+    hard = cfg.fusion.bump_accel_m_s2 * 1.5
+    k = _drive(ekf, k, 1, 0.0, PlanarAccel(hard, 0.0))
+    assert ekf._slip.active and ekf.stats.hits == 1 and ekf.stats.bumps == 0
+    k = _drive(ekf, k, 1, 0.0, PlanarAccel(0.0, 0.0))  # the hit's sample is integrated
+    assert ekf.state[3] == pytest.approx(hard * GYRO_NS / 1e9, rel=0.2)
+    # The wheels that stood still through it were not believed.
+    assert ekf.stats.odo_skipped >= 1
+
+
+def test_an_acceleration_the_drive_can_make_is_no_hit(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    _drive(ekf, k, 4, 0.0, PlanarAccel(0.0, 0.9 * cfg.fusion.bump_accel_m_s2))
+    assert ekf.stats.hits == 0 and not ekf._slip.active
+
+
+def _slipping(cfg) -> tuple[PoseEkf, int]:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    k = _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))
+    k = _drive(ekf, k, 100, 1.0, PlanarAccel(0.0, 0.0))  # 0.5 s, wheels spinning: P grows
+    assert ekf._slip.active
+    return ekf, k
+
+
+def test_while_slipping_a_fix_beyond_the_residual_cap_is_refused(cfg) -> None:
+    ekf, k = _slipping(cfg)
+    before = ekf.state.copy()
+    cap = cfg.fusion.slip_max_residual_m
+    t = T0 + k * GYRO_NS
+    # Wide enough for the gate (P and R large), but further off than the cap allows.
+    assert not ekf.update_position(t, (before[0] + 1.2 * cap, before[1]), np.eye(2) * 1.0)
+    np.testing.assert_allclose(ekf.state[:2], before[:2], atol=1e-9)
+    assert ekf.update_position(t + GYRO_NS, (before[0] + 0.3, before[1]), np.eye(2) * 0.04)
+
+
+def test_while_slipping_vision_moves_the_position_but_not_the_velocity(cfg) -> None:
+    ekf, k = _slipping(cfg)
+    t = T0 + k * GYRO_NS
+    u, v = ekf.state[3], ekf.state[4]
+    x = ekf.state[0]
+    assert ekf.update_position(t, (ekf.state[0] + 0.4, ekf.state[1]), np.eye(2) * 0.02)
+    assert ekf.state[0] > x + 0.1  # pulled over
+    assert (ekf.state[3], ekf.state[4]) == pytest.approx((u, v), abs=1e-9)

@@ -22,7 +22,7 @@ EXPECTED_STARTUP = [
     (0x19, 0x04),  # SMPLRT_DIV: 1 kHz / (1 + 4) = 200 Hz
     (0x1A, 0x03),  # CONFIG: DLPF_CFG 3
     (0x1B, 0x08),  # GYRO_CONFIG: FS_SEL 1, ±500 °/s
-    (0x1C, 0x08),  # ACCEL_CONFIG: AFS_SEL 1, ±4 g
+    (0x1C, 0x18),  # ACCEL_CONFIG: AFS_SEL 3, ±16 g
     (0x38, 0x11),  # INT_ENABLE: FIFO_OFLOW_EN | DATA_RDY_EN
     (0x23, 0xF8),  # FIFO_EN: temp, gyro x/y/z, accel
     (0x6A, 0x44),  # USER_CTRL: FIFO_EN | FIFO_RESET
@@ -82,6 +82,20 @@ def test_rate_dlpf_and_full_scale_from_config(rate, dlpf, rng, div, gyro_config)
     assert fake.writes_to(0x1B) == [gyro_config]
     assert fake.sample_rate_hz == pytest.approx(rate)
     assert drv.rate_hz == pytest.approx(rate)
+
+
+@pytest.mark.parametrize(("g", "accel_config", "lsb_per_g"), [(2, 0x00, 16384), (16, 0x18, 2048)])
+def test_accel_full_scale_from_config(g, accel_config, lsb_per_g) -> None:
+    clock, fake, drv = make(accel_range_g=g)
+    drv.configure()
+    assert fake.writes_to(0x1C) == [accel_config]
+    assert drv.accel_range_g == g
+    fake.set_motion(accel_m_s2=(0.0, 0.0, 9.80665))
+    clock.advance(0.05)
+    # Within the seeded chip's offset and scale error; a wrong scale would be x2 to x8 off.
+    assert drv.poll()[-1].accel_m_s2[2] == pytest.approx(9.80665, abs=0.5)
+    with pytest.raises(ValueError, match="must be one of 2, 4, 8, 16"):
+        Mpu6050(fake, clock=clock, accel_range_g=3)
 
 
 def test_config_is_read_modify_write() -> None:

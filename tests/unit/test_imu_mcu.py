@@ -74,7 +74,7 @@ def test_feed_before_start_or_after_close_is_ignored() -> None:
 def test_relayed_heading_over_20_s_of_turning(z_sign: int) -> None:
     clock = ManualClock()
     chip = FakeMPU6050(seed=2, clock=clock.now_ns)
-    chip.init_like_firmware()  # ±500 °/s, DLPF 3, 200 Hz, ±4 g, as the firmware sets it
+    chip.init_like_firmware()  # ±500 °/s, DLPF 3, 200 Hz, ±16 g, as the firmware sets it
     clock.advance(0.2)
     src = McuImuSource(gyro_range_dps=500, z_sign=z_sign, bias_calibration_s=1.0, clock=clock)
     src.start()

@@ -15,6 +15,7 @@
 #define REG_SMPLRT_DIV 0x19
 #define REG_CONFIG 0x1A
 #define REG_GYRO_CONFIG 0x1B
+#define REG_ACCEL_CONFIG 0x1C
 #define REG_ACCEL_XOUT_H 0x3B
 #define REG_PWR_MGMT_1 0x6B
 #define REG_WHO_AM_I 0x75
@@ -78,7 +79,8 @@ uint8_t imu_init(void)
     if (!write_reg(REG_PWR_MGMT_1, 0x80)) return 0;
     _delay_ms(100);
     return write_reg(REG_PWR_MGMT_1, 0x01) && write_reg(REG_SMPLRT_DIV, 4) &&
-           write_reg(REG_CONFIG, 3) && write_reg(REG_GYRO_CONFIG, 1 << 3);
+           write_reg(REG_CONFIG, 3) && write_reg(REG_GYRO_CONFIG, 1 << 3) &&
+           write_reg(REG_ACCEL_CONFIG, 3 << 3); /* +-16 g: the host's imu.accel_range_g */
 }
 
 uint8_t imu_read(int16_t accel[3], int16_t gyro[3], int16_t *temp)

@@ -82,7 +82,7 @@ class McuImuSource(ImuSource):
         self,
         *,
         gyro_range_dps: int = 500,
-        accel_range_g: int = 4,
+        accel_range_g: int = 16,
         z_sign: int = -1,
         rate_hz: float = 200.0,
         bias_calibration_s: float = 1.0,

@@ -42,7 +42,6 @@ I2C_RETRY_WAIT_S = 0.0005
 TRANSIENT_ERRNOS = frozenset(
     {errno.EREMOTEIO, errno.EIO, errno.ETIMEDOUT, errno.EAGAIN, errno.ENXIO}
 )
-ACCEL_RANGE = R.AccelRange.G_4  # collisions exceed 2 g; we only use accel for stillness
 STANDARD_GRAVITY_M_S2 = 9.80665
 STALL_PERIODS = 20  # no sample for this many periods: check whether the chip reset itself
 
@@ -118,6 +117,9 @@ class Mpu6050:
         address: 0x68 (AD0 low) or 0x69.
         rate_hz: wanted sample rate; the nearest the divider allows is used (``rate_hz`` attr).
         gyro_range_dps: 250, 500, 1000 or 2000.
+        accel_range_g: 2, 4, 8 or 16 (±g). Collisions between robots reach tens of g for a
+            few milliseconds; at ±16 g most of them still read as a number (and the
+            resolution, 0.005 m/s², stays far below the chip's 0.03 m/s² noise).
         dlpf_cfg: CONFIG DLPF_CFG 0..6.
         use_fifo: read through the FIFO (robust to a late thread) or poll DATA_RDY.
     """
@@ -129,6 +131,7 @@ class Mpu6050:
         address: int = 0x68,
         rate_hz: float = 200.0,
         gyro_range_dps: int = 500,
+        accel_range_g: int = 16,
         dlpf_cfg: int = 3,
         use_fifo: bool = True,
         clock: Clock = MONOTONIC,
@@ -150,7 +153,9 @@ class Mpu6050:
         self.stats = DriverStats()
         self.who_am_i: int | None = None
         self._gyro_scale = math.radians(1.0) / self.gyro_range.lsb_per_dps  # rad/s per count
-        self._accel_scale = STANDARD_GRAVITY_M_S2 / ACCEL_RANGE.lsb_per_g
+        self.accel_range = R.AccelRange.from_g(accel_range_g)
+        self.accel_range_g = float(accel_range_g)
+        self._accel_scale = STANDARD_GRAVITY_M_S2 / self.accel_range.lsb_per_g
         self._delay_ns = round(R.DLPF_GYRO_DELAY_S[dlpf_cfg] * 1e9)
         self._clock_track = SampleClockTracker(self.period_ns)
         self._last_stamp: int | None = None
@@ -247,7 +252,7 @@ class Mpu6050:
             self.smplrt_div,
             config,
             int(self.gyro_range) << R.GYRO_CONFIG_FS_SHIFT,
-            int(ACCEL_RANGE) << R.ACCEL_CONFIG_FS_SHIFT,
+            int(self.accel_range) << R.ACCEL_CONFIG_FS_SHIFT,
         ]
         # SMPLRT_DIV, CONFIG, GYRO_CONFIG, ACCEL_CONFIG are consecutive: one transaction sets
         # the rate and the DLPF together (the rate's base clock depends on DLPF_CFG).

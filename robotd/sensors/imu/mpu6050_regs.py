@@ -108,6 +108,14 @@ class AccelRange(IntEnum):
     G_8 = 2
     G_16 = 3
 
+    @classmethod
+    def from_g(cls, g: int) -> AccelRange:
+        """The AFS_SEL for a full scale of ±``g`` (2, 4, 8, 16); ValueError else."""
+        table = {2: cls.G_2, 4: cls.G_4, 8: cls.G_8, 16: cls.G_16}
+        if g not in table:
+            raise ValueError(f"accelerometer full scale {g} g: must be one of 2, 4, 8, 16")
+        return table[g]
+
     @property
     def lsb_per_g(self) -> float:
         """Sensitivity, counts per g."""

@@ -43,6 +43,7 @@ class Mpu6050Source(ImuSource):
             clock=driver.clock,
         )
         self.driver = driver
+        self.accel_range_g = driver.accel_range_g
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._configured = False

@@ -58,7 +58,7 @@ class ImuSource(StartedContext):
     """Base of the IMU backends: calibration, heading, delivery, stats. A context manager."""
 
     backend = "base"
-    accel_range_g = 4.0  # the accelerometer's full scale as configured (± g)
+    accel_range_g = 16.0  # the accelerometer's full scale as configured (± g)
 
     def __init__(
         self,
