@@ -55,16 +55,16 @@ TARGETS: Final = {
 }
 
 
-def bench_config(**sections: dict[str, Any]) -> Config:
+def bench_config(*overrides: str, **sections: dict[str, Any]) -> Config:
     """The simulated robot on free local ports (the benchmark must not collide with a daemon).
 
     Its process runs SCHED_IDLE (``sim.process_sched``): it stands in for the camera,
     MCU and motors, which take no CPU from the robot's computer; the daemon is measured,
-    not the simulator.
+    not the simulator. ``overrides``: more ``section.key=value`` settings (``--set``).
     """
     cfg = load_config(env={}, overrides=["net.pub_endpoint=tcp://127.0.0.1:*",
                                           "net.cmd_endpoint=tcp://127.0.0.1:*",
-                                          "sim.process_sched=idle"])  # fmt: skip
+                                          "sim.process_sched=idle", *overrides])  # fmt: skip
     for name, values in sections.items():
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
     return cfg
@@ -152,6 +152,8 @@ async def _realtime_run(
         "feed_dropped": daemon.feed.dropped,
         "feed_pushed": daemon.feed.pushed,
         "feed_delay_ms": daemon.feed.delay_ns / 1e6,
+        "loop_pinned_cpu": daemon.pinning.cpu if daemon.pinning and daemon.pinning.active else None,
+        "threads_moved_off_loop_cpu": daemon.pinning.moved if daemon.pinning else 0,
     }
     f2p = vision.latencies["frame_to_pose"].summary()
     out["frame_to_pose_p99_ms"] = f2p["p99"] if f2p["n"] else None
@@ -244,7 +246,8 @@ def stages() -> list[Stage]:
 
 
 def main() -> int:
-    """``python -m robotd.bench.daemon [--json]``: the real-time metrics against the targets."""
+    """``python -m robotd.bench.daemon [--json] [--rt [PRIORITY]] [--set KEY=VALUE ...]``:
+    the real-time metrics against the targets."""
     from robotd.commands.common import print_json_line, print_table
 
     rt = None
@@ -252,7 +255,9 @@ def main() -> int:
         i = sys.argv.index("--rt")
         nxt = sys.argv[i + 1] if i + 1 < len(sys.argv) else ""
         rt = int(nxt) if nxt.isdigit() else UNIT_RT_PRIORITY
-    metrics = realtime_metrics(rt_priority=rt)
+    sets = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--set"]
+    metrics = realtime_metrics(bench_config(*sets), rt_priority=rt)
+    metrics["settings"] = sets
     rows = []
     for key, (op, target) in TARGETS.items():
         value = metrics.get(key)

@@ -30,6 +30,7 @@ import numpy as np
 import zmq.asyncio
 
 from robotd.config import Config
+from robotd.daemon.affinity import LoopCpuPinning
 from robotd.daemon.commands import CommandHandler
 from robotd.daemon.feed import MeasurementFeed
 from robotd.daemon.health import Health
@@ -121,6 +122,8 @@ class Daemon:
         self._old_switch: float | None = None
         self._last_status = ""
         self._failed_at: dict[str, int] = {}
+        pin = cfg.control.pin_loop
+        self.pinning = LoopCpuPinning(cfg.control.loop_cpu) if pin else None
 
     # --- lifecycle --------------------------------------------------------------------
 
@@ -155,6 +158,8 @@ class Daemon:
         sup.start("pose", self._pose_task, component="publisher")
         sup.start("health", self._health_task, component="daemon")
         sup.start("commands", self._command_task, component="commands")
+        if self.pinning is not None:
+            self.pinning.apply()  # the tasks' threads exist now; later ones: the health task
         self.health.component("daemon").ok()
         self.ready.set()
         self.notifier.ready(self.health.status_line())
@@ -210,6 +215,8 @@ class Daemon:
             self.pub.close()
         if self._own_ctx:
             self._ctx.destroy(linger=0)
+        if self.pinning is not None:
+            self.pinning.undo()
         if self._old_switch is not None:
             sys.setswitchinterval(self._old_switch)
             self._old_switch = None
@@ -325,6 +332,8 @@ class Daemon:
         loop = RateLoop(1.0 / period)
         next_health = 0
         async for tick in loop:
+            if self.pinning is not None:
+                self.pinning.sweep()  # threads started since: off the loop's CPU
             # This coroutine running is the proof that the loop turns; the ticks of the
             # control and pose loops are the proof that the pipeline does.
             daemon_comp = self.health.component("daemon")

@@ -65,6 +65,11 @@ def _child_main(
     # thread preempts it at once (control jitter p99 1.8-2.5 -> 1.1-1.6 ms, 2 cores).
     # Not the default: a loaded machine could starve it past the MCU's 200 ms watchdog.
     cv2.setNumThreads(SIM_RENDER_THREADS)
+    # Started (or restarted) from a daemon whose loop thread is pinned to one CPU
+    # (control.pin_loop), the process would inherit that one CPU: it is the hardware,
+    # which runs anywhere.
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
     os.nice(SIM_NICE)
     if cfg.sim.process_sched == "idle":
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

@@ -37,6 +37,7 @@ import numpy as np
 from robotd.config.schema import Config
 from robotd.fusion import model as m
 from robotd.fusion.engine import (
+    ACCEL_STALE_NS,
     GYRO_STALE_NS,
     ZUPT_MAX_RATE_RAD_S,
     ZUPT_MIN_SAMPLES,
@@ -293,9 +294,11 @@ class PoseEkf(PoseResets):
         rate, heading, accel = ev.data
         p = self.params
         if accel is not None:
+            prev = self._accel_in
             self._accel_in = (ev.t_ns, accel[0], accel[1])
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
-                self._bump(accel[0], accel[1])
+                span_s = 0.0 if prev is None else min(ev.t_ns - prev[0], ACCEL_STALE_NS) / 1e9
+                self._bump(accel[0], accel[1], span_s)
                 self._accel_in = (ev.t_ns, 0.0, 0.0)  # the clipped value is no measurement
                 if self._slip.bump(ev.t_ns) and first:
                     self.stats.slip_events += 1
@@ -342,7 +345,9 @@ class PoseEkf(PoseResets):
         r_rep = r_rep.copy()
         r_rep[0, 0] = max(r_rep[0, 0], floor)
         r_rep[1, 1] = max(r_rep[1, 1], floor)
-        d = np.sqrt(self._inflation(source, ev.t_ns))
+        # The inflation assumes the filter knows how far the robot moved since the last
+        # fix; while slipping it does not (a shoved robot moves while its estimate stands).
+        d = np.ones(2) if self._slip.active else np.sqrt(self._inflation(source, ev.t_ns))
         r_use = r_rep * (d[:, None] * d[None, :])
         hx = self._kf.x[:2].copy()
         if self._slip.active and math.hypot(z[0] - hx[0], z[1] - hx[1]) > p.slip_max_residual_m:

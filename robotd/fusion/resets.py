@@ -69,13 +69,20 @@ class PoseResets(EkfEngine):
         self._gyro_offset = None
         return True
 
-    def _bump(self, ax: float, ay: float) -> None:
-        """A saturated hit along (ax, ay) (robot frame): the most likely outcome of a hard
-        impact is that the motion into the obstacle stopped (an inelastic collision), so the
-        velocity component against the hit goes; what else happened is unknown, so the
-        velocity is widened by ``bump_dv_m_s`` per axis."""
+    def _bump(self, ax: float, ay: float, span_s: float = 0.0) -> None:
+        """A saturated hit along (ax, ay) m/s² (robot frame) over a sample of ``span_s`` s.
+
+        The reading at the rail is a lower bound of the acceleration, so its velocity change
+        (a x span) is added first: a robot shoved from rest moves off at least that fast.
+        Then the body cannot go on into the obstacle (an inelastic collision): the velocity
+        component against the hit goes — a robot that drove head-on into a standing one
+        stops rather than bouncing back. What else happened is unknown, so the velocity is
+        widened by ``bump_dv_m_s`` per axis.
+        """
         kf, norm = self._kf, math.hypot(ax, ay)
         if norm > 0:
+            kf.x[m.U] += ax * span_s
+            kf.x[m.V] += ay * span_s
             nx, ny = ax / norm, ay / norm
             vn = kf.x[m.U] * nx + kf.x[m.V] * ny
             if vn < 0:

@@ -39,9 +39,10 @@ def test_a_collision_spike_widens_the_velocity_and_stops_trusting_the_wheels(cfg
     k = _drive(ekf, 1, 400, 1.0, quiet)  # 2 s at 1 m/s forward (θ = π/2: +y_f)
     p_before = ekf.covariance[4, 4]
     assert ekf.state[4] == pytest.approx(1.0, abs=0.05)
-    # Hit head-on: the accelerometer saturates backwards, the robot stands, wheels spin on.
-    k = _drive(ekf, k, 3, 1.0, PlanarAccel(0.0, -39.0, saturated=True))
-    assert ekf.stats.bumps == 3 and ekf.stats.slip_events == 1
+    # Hit head-on: the accelerometer saturates backwards (±16 g), the robot stands, wheels
+    # spin on. The rail's 0.78 m/s over the sample is less than the 1 m/s lost.
+    k = _drive(ekf, k, 1, 1.0, PlanarAccel(0.0, -157.0, saturated=True))
+    assert ekf.stats.bumps == 1 and ekf.stats.slip_events == 1
     assert ekf.covariance[4, 4] > p_before + 0.5 * cfg.fusion.bump_dv_m_s**2
     y_hit = ekf.state[1]
     k = _drive(ekf, k, 100, 1.0, quiet)  # 0.5 s of wheels saying 1 m/s
@@ -165,6 +166,15 @@ def test_a_single_wrong_cell_is_refused_even_while_slipping(cfg) -> None:
     assert math.hypot(ekf.state[0] - 3.0, ekf.state[1] - 4.0) < 0.1
 
 
+def test_a_shove_from_rest_moves_off_at_least_as_fast_as_the_rail_says(cfg) -> None:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
+    _drive(ekf, k, 1, 0.0, PlanarAccel(157.0, 0.0, saturated=True))  # from the left, at the rail
+    assert ekf.state[3] == pytest.approx(157.0 * GYRO_NS / 1e9, rel=0.05)  # >= 0.78 m/s right
+    assert ekf.state[4] == pytest.approx(0.0, abs=1e-6)
+
+
 def test_a_side_hit_stops_only_the_motion_into_it(cfg) -> None:
     ekf = PoseEkf.from_config(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
@@ -221,9 +231,10 @@ def _slipping(cfg) -> tuple[PoseEkf, int]:
 
 def test_while_slipping_a_fix_beyond_the_residual_cap_is_refused(cfg) -> None:
     ekf, k = _slipping(cfg)
-    before = ekf.state.copy()
     cap = cfg.fusion.slip_max_residual_m
     t = T0 + k * GYRO_NS
+    ekf.predict_to(t)
+    before = ekf.state.copy()
     # Wide enough for the gate (P and R large), but further off than the cap allows.
     assert not ekf.update_position(t, (before[0] + 1.2 * cap, before[1]), np.eye(2) * 1.0)
     np.testing.assert_allclose(ekf.state[:2], before[:2], atol=1e-9)
