@@ -258,6 +258,9 @@ class FusionSection:
     push_min_offset_m: float = opt(
         0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)"
     )
+    kidnap_slip_factor: int = opt(
+        2, min=1, max=5, doc="in contact (slipping), a re-initialisation needs this x the fixes"
+    )
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
     accel_input: bool = opt(True, doc="use the accelerometer: velocity input, bump and slip cue")
     accel_input_sigma_m_s2: float = opt(
@@ -271,7 +274,7 @@ class FusionSection:
         0.1, min=0.0, doc="slip ends when odometry agrees within this plus 2 of its sigma"
     )
     slip_end_samples: int = opt(20, min=1, doc="agreeing odometry samples in a row to end slip")
-    slip_max_s: float = opt(3.0, min=0.1, doc="odometry trusted again after this long a slip")
+    slip_max_s: float = opt(6.0, min=0.1, doc="odometry trusted again after this long a slip")
     push_after_slip_s: float = opt(
         0.0, min=0.0, doc="while slipping and this long after, a consistent offset is a push"
     )

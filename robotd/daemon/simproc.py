@@ -36,12 +36,14 @@ from robotd.config import Config
 from robotd.daemon.simrobot import CameraUnplugged, sim_camera
 from robotd.errors import HardwareError
 from robotd.sensors.camera.base import DeviceGoneError
+from robotd.sensors.imu.accel import chip_specific_force
+from robotd.sim.match_sensors import AccelSampler
 
 log = logging.getLogger(__name__)
 
 START_TIMEOUT_S: Final = 60.0  # the child imports numpy, OpenCV and builds the renderer
 RENDER_TIMEOUT_S: Final = 2.0
-STATE_FLOATS: Final = 5  # x, y, theta, omega, t_s of the world
+STATE_FLOATS: Final = 7  # x, y, theta, omega, t_s, moved vx, vy of the world
 SIM_RENDER_THREADS: Final = 1
 SIM_NICE: Final = 10
 
@@ -151,9 +153,14 @@ class SimRobotProcess:
         )
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
         z_chip = -cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
-        self.imu_bus.set_motion_fn(
-            lambda _t_ns: ((0.0, 0.0, z_chip * self._truth()[3]), (0.0, 0.0, 9.80665))
-        )
+        accel = AccelSampler()
+
+        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+            _x, _y, th, omega, _t, vx, vy = self._truth()
+            ax, ay = accel(t_ns, vx, vy, th)  # contacts included: hits read as hits
+            return ((0.0, 0.0, z_chip * omega), chip_specific_force(ax, ay, cfg.imu.z_sign))
+
+        self.imu_bus.set_motion_fn(motion)
         self._last_truth: tuple[float, ...] = (0.0,) * STATE_FLOATS
         ctx = mp.get_context("spawn")
         self._render_conn, child_render = ctx.Pipe()

@@ -42,7 +42,6 @@ from robotd.sensors.camera.base import DeviceGoneError
 log = logging.getLogger(__name__)
 
 PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly between commands
-GRAVITY_M_S2: Final = 9.80665
 # The world's recent poses by monotonic time, so a camera frame shows the world at its
 # capture time even when the grab thread runs late (a loaded machine deschedules it for
 # tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
@@ -118,6 +117,8 @@ class SimRobot:
         self.seed = cfg.sim.seed if seed is None else seed
         self.world = World(cfg, self.seed)
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
+        self._motion = (0.0, 0.0, 0.0, 0.0)  # θ, ω, moved vx, vy after the last physics step
+        self.imu_bus.set_motion_fn(self._chip_motion(cfg.imu.z_sign))
         self.mcu = SimulatedMcu(
             ticks_per_rev=cfg.drive.ticks_per_rev,
             max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s,
@@ -125,7 +126,7 @@ class SimRobot:
             seed=self.seed,
         )
         self._render_enabled = render
-        # (x, y, θ, ω, t_s) of the world after each physics step, for a parent process
+        # (x, y, θ, ω, t_s, moved vx, vy) of the world after each physics step, for a parent
         # (simproc.py) that reads the truth from shared memory.
         self._state_out = state_out
         self._renderer: Any = None
@@ -184,11 +185,25 @@ class SimRobot:
 
     # --- physics ------------------------------------------------------------------------
 
+    def _chip_motion(self, z_sign: int) -> Any:
+        """The fake MPU6050's truth at a sample time: the turn rate, and the acceleration the
+        body felt since the last sample (contacts included) plus gravity, in chip axes."""
+        from robotd.sensors.imu.accel import chip_specific_force
+        from robotd.sim.match_sensors import AccelSampler
+
+        accel = AccelSampler()
+
+        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+            th, omega, vx, vy = self._motion
+            ax, ay = accel(t_ns, vx, vy, th)
+            return ((0.0, 0.0, -z_sign * omega), chip_specific_force(ax, ay, z_sign))
+
+        return motion
+
     def _physics(self) -> None:
         period = 1.0 / PHYSICS_RATE_HZ
         last = time.monotonic()
         next_t = last + period
-        z_chip = -self.cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
             if delay > 0 and self._stop.wait(delay):
@@ -204,12 +219,10 @@ class SimRobot:
                 _vx, _vy, omega = self.world.velocity
                 x, y, th = self.world.pose
                 self._poses.append((int(now * 1e9), float(x), float(y), float(th)))
+                mvx, mvy = self.world.moved_velocity
                 if self._state_out is not None:
-                    self._state_out[:] = (x, y, th, omega, self.world.t_s)
-            self.imu_bus.set_motion(
-                gyro_rad_s=(0.0, 0.0, z_chip * float(omega)),
-                accel_m_s2=(0.0, 0.0, GRAVITY_M_S2),
-            )
+                    self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
+                self._motion = (float(th), float(omega), mvx, mvy)
             self.steps += 1
 
     # --- the camera -----------------------------------------------------------------------

@@ -376,7 +376,9 @@ class PoseEkf(PoseResets):
         elif first:
             after = p.push_after_slip_s
             bumped = after > 0 and self._slip.recent(ev.t_ns, after)
-            verdict = self._kidnap.observe(ev.t_ns, y, ok, z, bumped=bumped)
+            verdict = self._kidnap.observe(
+                ev.t_ns, y, ok, z, bumped=bumped, slipping=self._slip.active
+            )
             if verdict is not None:
                 self._kidnap.reset()
                 ev.shift = verdict.offset_xy

@@ -147,6 +147,7 @@ class EkfEngine:
             min_offset_m=params.push_min_offset_m,
             shift_m=params.kidnap_shift_m,
             mirror_center=(Grid().width_m / 2, Grid().height_m / 2),
+            slip_factor=params.kidnap_slip_factor,
         )
 
     @property

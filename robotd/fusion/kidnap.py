@@ -26,6 +26,11 @@ moves the opposite way to the robot); a verdict whose fixes fit the mirror model
 ``mirror_tol_m`` and as tightly as the offset model is refused. A robot that was really
 put down at the mirror of its estimate is found once it moves.
 
+While the robot is in contact with another one (``slipping``) the evidence needed is
+``slip_factor`` times as much: the robot that shoves ours hides a large part of the
+omni image, and the CNN can then name the same wrong cell for half a second — consistent,
+but not a kidnapping. A real one is still found, ``slip_factor`` times later.
+
 Scattered outliers fail the spread test; a kidnapping passes both after about
 ``min_rejects`` fixes (0.5 s at 12 Hz with the defaults). The answer is the median
 offset; the filter moves its position by it when it is large (a kidnapping) and
@@ -69,13 +74,14 @@ class KidnapDetector:
         push_spread_m: ``spread_m`` for offsets shorter than ``shift_m``.
         mirror_center: the field's centre of symmetry (m), None to skip the mirror test.
         mirror_tol_m: how close to the mirror model a refused streak is.
+        slip_factor: the evidence (fixes) needed while slipping, as a multiple.
     """
 
     def __init__(
         self, *, window_s: float, min_rejects: int, reject_frac: float, spread_m: float,
         min_offset_m: float = float("inf"), shift_m: float = 0.0, min_span_m: float = 0.5,
         push_spread_m: float = 0.15, mirror_center: tuple[float, float] | None = None,
-        mirror_tol_m: float = 0.75,
+        mirror_tol_m: float = 0.75, slip_factor: int = 1,
     ) -> None:  # fmt: skip
         if window_s <= 0 or min_rejects < 2 or not 0.0 <= reject_frac <= 1.0 or spread_m <= 0:
             raise ValueError(
@@ -92,15 +98,19 @@ class KidnapDetector:
         self.push_spread_m = push_spread_m
         self.mirror_center = mirror_center
         self.mirror_tol_m = mirror_tol_m
+        self._recent: list[tuple[int, bool, float, float, float, float]] = []
         self.n_recent = math.ceil(min_rejects / max(reject_frac, 1e-9))
-        self._log: deque[tuple[int, bool, float, float, float, float]] = deque(maxlen=self.n_recent)
+        self.slip_factor = max(1, slip_factor)
+        self._log: deque[tuple[int, bool, float, float, float, float]] = deque(
+            maxlen=self.n_recent * self.slip_factor
+        )
 
     def _mirror_like(self, offset_spread: float) -> bool:
         """True when the disagreeing fixes look like the field's mirror of the estimate."""
         if self.mirror_center is None:
             return False
         c = np.asarray(self.mirror_center)
-        rows = [(x, y, a, b) for _, ok, x, y, a, b in self._log if not ok]
+        rows = [(x, y, a, b) for _, ok, x, y, a, b in self._recent if not ok]
         zr = np.asarray(rows)
         if not np.isfinite(zr).all():
             return False
@@ -116,13 +126,14 @@ class KidnapDetector:
 
     def observe(
         self, t_ns: int, residual_xy: FloatArray, accepted: bool, z_xy: FloatArray | None = None,
-        *, bumped: bool = False,
+        *, bumped: bool = False, slipping: bool = False,
     ) -> KidnapVerdict | None:  # fmt: skip
         """Record one fix: residual (m) at capture time ``t_ns``, the fix itself ``z_xy`` (m).
 
         ``bumped``: the wheels were just found slipping (a collision, a shove): a moderate
         consistent offset is then what the odometry's failure predicts, so a push needs no
         more than a kidnapping does (no span across cells, the ordinary spread).
+        ``slipping``: in contact now: ``slip_factor`` times the evidence is needed.
         """
         rx, ry = float(residual_xy[0]), float(residual_xy[1])
         zx, zy = (math.nan, math.nan) if z_xy is None else (float(z_xy[0]), float(z_xy[1]))
@@ -133,9 +144,11 @@ class KidnapDetector:
             self._log.popleft()
         if agrees:
             return None
-        rejected = [(x, y) for _, ok, x, y, _, _ in self._log if not ok]
-        n_rej, n_all = len(rejected), len(self._log)
-        if n_rej < self.min_rejects:
+        factor = self.slip_factor if slipping else 1
+        self._recent = list(self._log)[-self.n_recent * factor :]
+        rejected = [(x, y) for _, ok, x, y, _, _ in self._recent if not ok]
+        n_rej, n_all = len(rejected), len(self._recent)
+        if n_rej < self.min_rejects * factor:
             return None
         r = np.asarray(rejected)
         med = np.median(r, axis=0)
@@ -146,7 +159,7 @@ class KidnapDetector:
         if self._mirror_like(spread):
             return None
         if math.hypot(*med) < self.shift_m and not bumped:  # a push, not a kidnapping: stricter
-            z = np.asarray([(a, b) for _, ok, _, _, a, b in self._log if not ok])
+            z = np.asarray([(a, b) for _, ok, _, _, a, b in self._recent if not ok])
             span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
             if span < self.min_span_m or spread > self.push_spread_m:
                 return None

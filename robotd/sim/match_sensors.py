@@ -101,9 +101,40 @@ def mean_body_accel(log: Any, t_ns: int, period_ns: int) -> tuple[float, float]:
     v0, v1 = _step_at(log, t_ns - half), _step_at(log, t_ns + half)
     th = _step_at(log, t_ns)[2]
     span = 2 * half / 1e9
-    ax, ay = (v1[0] - v0[0]) / span, (v1[1] - v0[1]) / span
-    s, c = math.sin(th), math.cos(th)
-    return (s * ax - c * ay, c * ax + s * ay)  # eq. 3: field -> robot frame
+    return field_to_robot((v1[0] - v0[0]) / span, (v1[1] - v0[1]) / span, th)
+
+
+def field_to_robot(ax: float, ay: float, theta: float) -> tuple[float, float]:
+    """A field-frame vector (e.g. m/s²) in the robot frame at heading ``theta`` (eq. 3)."""
+    s, c = math.sin(theta), math.cos(theta)
+    return (s * ax - c * ay, c * ax + s * ay)
+
+
+class AccelSampler:
+    """The accelerometer's planar reading for a simulator that runs in real time.
+
+    Called at each sample time with the body's moved velocity (field frame, m/s, contacts
+    included: :attr:`robotd.sim.world.World.moved_velocity`) and heading, it returns the
+    mean robot-frame acceleration (m/s²) since the previous call: the velocity change
+    across the sample period, so a contact's impulse keeps its integral whatever the
+    physics step (what the chip's anti-alias filter passes on). Repeated or earlier times
+    return the last reading.
+    """
+
+    def __init__(self) -> None:
+        self._prev: tuple[int, float, float] | None = None
+        self._last = (0.0, 0.0)
+
+    def __call__(self, t_ns: int, vx: float, vy: float, theta: float) -> tuple[float, float]:
+        prev = self._prev
+        if prev is not None and t_ns <= prev[0]:
+            return self._last
+        self._prev = (t_ns, vx, vy)
+        if prev is None:
+            return self._last
+        dt = (t_ns - prev[0]) / 1e9
+        self._last = field_to_robot((vx - prev[1]) / dt, (vy - prev[2]) / dt, theta)
+        return self._last
 
 
 def _step_at(log: Any, t_ns: int) -> tuple[float, float, float]:

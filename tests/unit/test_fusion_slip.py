@@ -249,3 +249,36 @@ def test_while_slipping_vision_moves_the_position_but_not_the_velocity(cfg) -> N
     assert ekf.update_position(t, (ekf.state[0] + 0.4, ekf.state[1]), np.eye(2) * 0.02)
     assert ekf.state[0] > x + 0.1  # pulled over
     assert (ekf.state[3], ekf.state[4]) == pytest.approx((u, v), abs=1e-9)
+
+
+def test_the_real_time_simulators_accelerometer_keeps_each_impulse() -> None:
+    from robotd.sim.match_sensors import AccelSampler
+
+    s = AccelSampler()
+    assert s(0, 0.0, 0.0, math.pi / 2) == (0.0, 0.0)
+    # Facing +y_f: a shove along +x_f is to the robot's right (+x_r). The physics moved the
+    # body 0.5 m/s faster between two samples 5 ms apart: 100 m/s² over that sample.
+    assert s(5_000_000, 0.5, 0.0, math.pi / 2) == pytest.approx((100.0, 0.0))
+    assert s(5_000_000, 0.9, 0.0, math.pi / 2) == pytest.approx((100.0, 0.0))  # same time
+    # Uneven sample spacing: the readings still integrate to the velocity change.
+    times, v = [5, 12, 15, 25], [0.5, 0.2, 0.2, 1.0]
+    total = 0.0
+    for i in range(1, len(times)):
+        ax, _ = s(times[i] * 1_000_000, v[i], 0.0, math.pi / 2)
+        total += ax * (times[i] - times[i - 1]) / 1000
+    assert total == pytest.approx(v[-1] - v[0])
+
+
+def test_in_contact_a_re_initialisation_needs_twice_the_evidence() -> None:
+    from robotd.fusion.kidnap import KidnapDetector
+
+    ms = 1_000_000
+    det = KidnapDetector(
+        window_s=2.0, min_rejects=6, reject_frac=0.75, spread_m=0.4, shift_m=1.0, slip_factor=2
+    )
+    off, fix = np.array([3.6, 0.05]), np.array([5.9, 4.9])  # the same far cell, again and again
+    out = [det.observe(k * 80 * ms, off, False, fix, slipping=True) for k in range(12)]
+    assert out[:11] == [None] * 11 and out[11] is not None  # 12 fixes, not 6
+    det.reset()
+    out = [det.observe(k * 80 * ms, off, False, fix) for k in range(6)]
+    assert out[5] is not None  # out of contact: the usual 6
