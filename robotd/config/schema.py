@@ -314,7 +314,7 @@ class ControlSection:
     sensor_timeout_s: float = opt(0.25, min=0.01, max=10.0, doc="stop if gyro or odometry is older")
     mcu_timeout_s: float = opt(0.3, min=0.01, max=10.0, doc="stop if the MCU link is silent longer")
     pin_loop: bool = opt(
-        True, doc="keep the event loop (control loop) alone on one CPU, other threads off it"
+        False, doc="keep the event loop (control loop) alone on one CPU, other threads off it"
     )
     loop_cpu: int = opt(-1, min=-1, max=1023, doc="the CPU for pin_loop; -1 = the last allowed")
 

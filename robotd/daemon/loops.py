@@ -10,11 +10,18 @@ control loop's 2 ms jitter budget. ``spin_s`` buys that millisecond back: the lo
 until ``spin_s`` before the deadline and then yields to the event loop (``sleep(0)``,
 other tasks keep running) until the deadline passes. It costs about half of ``spin_s``
 of CPU per tick (~5 % of a core at 100 Hz with 1 ms), so only the control loop uses it.
+
+A tick can also be late because another task's step holds the event loop when its
+deadline comes: asyncio cannot preempt. :meth:`RateLoop.clear_ahead` lets a task with a
+known block of loop-side work (the CNN fix: EKF catch-up and update, two messages; about
+a millisecond) step aside when a tick is due within that time, and start right after
+the tick instead.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Callable
 
@@ -48,6 +55,8 @@ class RateLoop:
         self.ticks = 0
         self.last_tick_ns: int | None = None
         self._next_ns: int | None = None
+        self._waiters: list[asyncio.Future[None]] = []  # clear_ahead callers: wake after a tick
+        self.deferrals = 0  # clear_ahead calls that waited for a tick
 
     def set_rate(self, hz: float) -> None:
         """Change the rate from the next tick on."""
@@ -83,4 +92,24 @@ class RateLoop:
         self._next_ns = deadline + self.period_ns
         self.last_tick_ns = deadline
         self.ticks += 1
+        if self._waiters:  # they resume after this tick's work (call_soon order)
+            for fut in self._waiters:
+                if not fut.done():
+                    fut.set_result(None)
+            self._waiters.clear()
         return deadline
+
+    async def clear_ahead(self, budget_s: float) -> None:
+        """Return at once if no tick is due within ``budget_s``, else after that tick.
+
+        For a caller about to hold the event loop for about ``budget_s``. Waits at most two
+        periods (a loop that stopped ticking must not stall the caller).
+        """
+        nxt = self._next_ns
+        if nxt is None or nxt - self._clock_ns() > budget_s * 1e9:
+            return
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._waiters.append(fut)
+        self.deferrals += 1
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(fut, 2 * self.period_ns / 1e9)

@@ -44,6 +44,9 @@ SHIPPED_MODEL: Final = "models/robotd-cnn.onnx"
 FROZEN_FRAMES: Final = 3
 FROZEN_STRIDE: Final = 8  # compare a sparse grid first: a moving image differs there at once
 INFER_THREAD_PREFIX: Final = "robotd-infer"
+# The CNN fix's work on the event loop (EKF catch-up and update, two messages), with margin:
+# a control tick due sooner runs first (robotd.daemon.loops.RateLoop.clear_ahead).
+LOOP_WORK_S: Final = 0.0015
 PROB_DECIMALS: Final = 5  # 108 probabilities per frame: enough digits, a third of the bytes
 
 
@@ -187,6 +190,8 @@ class VisionTask:
             self._executor, _timed_infer, self.localizer, frame.image, theta_f
         )
         done_ns = time.monotonic_ns()
+        # What follows holds the event loop for about a millisecond: not across a tick.
+        await d.motion.loop.clear_ahead(LOOP_WORK_S)
         self.results += 1
         comp.tick("results")
         comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)

@@ -90,3 +90,39 @@ async def test_spinning_never_wakes_before_the_deadline_and_yields_meanwhile() -
 def test_spin_must_be_shorter_than_a_period() -> None:
     with pytest.raises(ValueError, match="spin_s"):
         RateLoop(100.0, spin_s=0.01)
+
+
+async def test_clear_ahead_steps_aside_for_a_tick_that_is_due() -> None:
+    """Work that would hold the event loop across a deadline starts after that tick."""
+    loop = RateLoop(50.0)  # 20 ms period
+    order: list[str] = []
+    first = asyncio.Event()
+
+    async def ticker() -> None:
+        async for _ in loop:
+            order.append("tick")
+            first.set()
+            if loop.ticks == 3:
+                return
+
+    task = asyncio.create_task(ticker())
+    await first.wait()
+    # Right after a tick the next one is ~20 ms away: no waiting for a 5 ms block.
+    t0 = time.monotonic()
+    await loop.clear_ahead(0.005)
+    assert time.monotonic() - t0 < 0.004 and loop.deferrals == 0
+    # With a budget longer than the gap, the caller resumes only after the tick ran.
+    before = loop.ticks
+    await loop.clear_ahead(0.025)
+    order.append("work")
+    assert loop.ticks == before + 1 and loop.deferrals == 1
+    assert order[-2:] == ["tick", "work"]
+    await task
+
+
+async def test_clear_ahead_does_not_wait_forever_for_a_stopped_loop() -> None:
+    loop = RateLoop(100.0)
+    await _ticks(loop, 1)  # a deadline is set, but no one iterates any more
+    t0 = time.monotonic()
+    await loop.clear_ahead(0.05)
+    assert time.monotonic() - t0 < 0.5  # two periods, not forever
