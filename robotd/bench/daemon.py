@@ -17,7 +17,8 @@ WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
   <= 60); the simulator's threads (renderer = the camera, physics, MCU) are left out;
 - ``rss_mb``: the whole process's resident memory, simulator included (target <= 300).
 
-The stage's timing is the run itself (one call). The other stages time one control tick,
+The stage's timing is the run itself (one call), in a fresh interpreter (the suite's own
+process carries the earlier stages' libraries and threads). The other stages time one control tick,
 one pose publication and one health message on a daemon that is not running.
 Run them with ``robotd bench --area daemon`` or ``python -m robotd.bench.daemon [--json]
 [--rt [PRIORITY]]``; ``--rt`` runs the daemon under SCHED_FIFO as the systemd unit does.
@@ -187,13 +188,35 @@ def realtime_metrics(
     return asyncio.run(_realtime_run(cfg or bench_config(), warmup_s, run_s, rt_priority))
 
 
+def _realtime_in_fresh_process() -> dict[str, Any]:
+    """:func:`realtime_metrics` in a new interpreter, as the daemon runs on the robot.
+
+    In the suite's own process the earlier stages leave torch, a dozen onnxruntime
+    sessions and their thread pools behind: a heap and threads the daemon never has
+    (RSS 250-260 MB instead of 173; control jitter p99 1.95-2.15 ms instead of 0.8-1.5).
+    """
+    import json
+    import subprocess
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "robotd.bench.daemon", "--json"],
+        capture_output=True, text=True, timeout=WARMUP_S + RUN_S + 120.0, check=False,
+    )  # fmt: skip
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"daemon benchmark process failed (exit {proc.returncode}): {tail}")
+    out: dict[str, Any] = json.loads(lines[-1])
+    return out
+
+
 def _realtime_stage() -> Stage:
     result: dict[str, Any] = {}
 
     def setup() -> Callable[[], Any]:
         def run() -> None:
             result.clear()
-            result.update(realtime_metrics())
+            result.update(_realtime_in_fresh_process())
 
         return run
 
