@@ -46,15 +46,15 @@ from robotd.fusion.engine import (
     _mahalanobis2,
 )
 from robotd.fusion.history import Event
-from robotd.fusion.resets import PoseResets
 from robotd.fusion.slip import RESUME, SKIP
 from robotd.fusion.types import FloatArray, PoseEstimate
+from robotd.fusion.vision_fix import VisionFixes
 from robotd.kinematics import OmniDrive
 
 log = logging.getLogger(__name__)
 
 
-class PoseEkf(PoseResets):
+class PoseEkf(VisionFixes):
     """Pose filter; see the module docstring. All ``t_ns`` are ``time.monotonic_ns()`` ints.
 
     Args:
@@ -337,83 +337,3 @@ class PoseEkf(PoseResets):
             self._update(m.H_HEADING, hx, np.array([heading]), rh, m.residual_heading, None)
         self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
         return ok
-
-    def _apply_pos(self, ev: Event, first: bool) -> bool:
-        z, r_rep, source = ev.data
-        p = self.params
-        floor = p.vision_min_sigma_m**2
-        r_rep = r_rep.copy()
-        r_rep[0, 0] = max(r_rep[0, 0], floor)
-        r_rep[1, 1] = max(r_rep[1, 1], floor)
-        # The inflation assumes the filter knows how far the robot moved since the last
-        # fix; while slipping it does not (a shoved robot moves while its estimate stands).
-        d = np.ones(2) if self._slip.active else np.sqrt(self._inflation(source, ev.t_ns))
-        r_use = r_rep * (d[:, None] * d[None, :])
-        hx = self._kf.x[:2].copy()
-        if self._slip.active and math.hypot(z[0] - hx[0], z[1] - hx[1]) > p.slip_max_residual_m:
-            # While slipping the position is uncertain enough for the gate to pass fixes
-            # metres off, and the robot shoving ours hides much of the image: the CNN then
-            # names far-off cells, one of which would drag position and velocity away. A
-            # far offset that persists is the kidnap test's business (fed below).
-            ok, y = False, z - hx
-        else:
-            damp = self._vision_damp
-            if self._slip.active:
-                # While slipping the accelerometer carries the velocity well (it felt the
-                # hit); cell-level fixes near an opponent that hides half the image are
-                # off by tenths of a metre, and through the position-velocity correlation
-                # the episode built up each would add tenths of a m/s that nothing
-                # corrects before the episode ends.
-                damp = self._vision_damp_slip
-            ok, y = self._update(
-                m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep, damp=damp,
-            )  # fmt: skip
-        if ok:
-            self._vision[source] = (ev.t_ns, self._odometer.copy())
-            self._source = source
-        if ev.shift is not None:
-            self._shift(ev.shift)
-        elif first:
-            after = p.push_after_slip_s
-            bumped = after > 0 and self._slip.recent(ev.t_ns, after)
-            verdict = self._kidnap.observe(
-                ev.t_ns, y, ok, z, bumped=bumped, slipping=self._slip.active
-            )
-            if verdict is not None:
-                self._kidnap.reset()
-                ev.shift = verdict.offset_xy
-                off = math.hypot(*verdict.offset_xy)
-                if off >= p.kidnap_shift_m:
-                    self.stats.kidnaps += 1
-                    self.stats.last_kidnap_t_ns = ev.t_ns
-                    self.stats.kidnap_times_ns[:-99] = []  # keep the last 100
-                    self.stats.kidnap_times_ns.append(ev.t_ns)
-                    log.warning(
-                        "vision disagrees persistently (%d of %d fixes, spread %.2f m): "
-                        "kidnapped robot, re-initialising position by (%.2f, %.2f) m",
-                        verdict.n_rejected, verdict.n_total, verdict.spread_m, *verdict.offset_xy,
-                    )  # fmt: skip
-                else:
-                    self.stats.pushes += 1
-                    log.info("vision disagrees by %.2f m consistently (pushed?): widening the "
-                             "position uncertainty", off)  # fmt: skip
-                self._shift(ev.shift)
-        return ok
-
-    def _inflation(self, source: str, t_ns: int) -> FloatArray:
-        """Per axis, how many fixes share one error (the R inflation, >= 1).
-
-        A cell-level position error repeats until the robot crosses into another cell,
-        and per axis: driving along a row leaves the across-row error unchanged however
-        far the robot goes. So the share of fresh information in a fix is the distance
-        driven along that axis since the last accepted fix over the decorrelation
-        distance, plus the time since over the decorrelation time (image noise, other
-        robots moving); R is divided by that share.
-        """
-        last = self._vision.get(source)
-        if last is None:
-            return np.ones(2)
-        p = self.params
-        fresh = (self._odometer - last[1]) / max(p.vision_decorrelation_m, 1e-9)
-        fresh += (t_ns - last[0]) / 1e9 / p.vision_decorrelation_s
-        return np.clip(1.0 / np.maximum(fresh, 1e-9), 1.0, p.vision_max_inflation)
