@@ -23,6 +23,13 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 
+def field_to_robot(x_f: float, y_f: float, theta: float) -> tuple[float, float]:
+    """Eq. 3's planar part for one vector: field frame -> robot frame (x_r, y_r) at heading θ
+    (rad). Any planar vector: a velocity (m/s), an acceleration (m/s²)."""
+    s, c = math.sin(theta), math.cos(theta)
+    return (s * x_f - c * y_f, c * x_f + s * y_f)
+
+
 def field_to_robot_matrix(theta: float) -> FloatArray:
     """Eq. 3's 3x3 matrix for heading θ (rad): robot-frame velocity = M · field-frame velocity."""
     s, c = np.sin(theta), np.cos(theta)

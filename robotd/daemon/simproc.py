@@ -33,11 +33,9 @@ from typing import Any, Final
 import numpy as np
 
 from robotd.config import Config
-from robotd.daemon.simrobot import CameraUnplugged, sim_camera
+from robotd.daemon.simrobot import CameraUnplugged, chip_motion, sim_camera
 from robotd.errors import HardwareError
 from robotd.sensors.camera.base import DeviceGoneError
-from robotd.sensors.imu.accel import chip_specific_force
-from robotd.sim.match_sensors import AccelSampler
 
 log = logging.getLogger(__name__)
 
@@ -152,15 +150,7 @@ class SimRobotProcess:
             (h, w, 3), dtype=np.uint8, buffer=self._shm.buf, offset=8 * STATE_FLOATS
         )
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
-        z_chip = -cfg.imu.z_sign  # chip z rate per unit of CCW turn rate (heading.py)
-        accel = AccelSampler()
-
-        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-            _x, _y, th, omega, _t, vx, vy = self._truth()
-            ax, ay = accel(t_ns, vx, vy, th)  # contacts included: hits read as hits
-            return ((0.0, 0.0, z_chip * omega), chip_specific_force(ax, ay, cfg.imu.z_sign))
-
-        self.imu_bus.set_motion_fn(motion)
+        self.imu_bus.set_motion_fn(chip_motion(cfg.imu.z_sign, self._chip_truth))
         self._last_truth: tuple[float, ...] = (0.0,) * STATE_FLOATS
         ctx = mp.get_context("spawn")
         self._render_conn, child_render = ctx.Pipe()
@@ -185,6 +175,11 @@ class SimRobotProcess:
         if state is not None:
             self._last_truth = tuple(float(v) for v in state)
         return self._last_truth
+
+    def _chip_truth(self) -> tuple[float, float, float, float]:
+        """(θ, ω, moved vx, vy) from one read of the shared state, for the fake MPU6050."""
+        t = self._truth()
+        return (t[2], t[3], t[5], t[6])
 
     @property
     def pose(self) -> tuple[float, float, float]:

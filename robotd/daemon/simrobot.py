@@ -98,6 +98,32 @@ class CameraUnplugged(DeviceGoneError):
     """The simulated camera is unplugged (a test's fault injection)."""
 
 
+ChipTruth = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+def chip_motion(
+    z_sign: int, read: Callable[[], tuple[float, float, float, float]]
+) -> Callable[[int], ChipTruth]:
+    """The fake MPU6050's motion function for a world that runs in real time.
+
+    ``read()`` gives the world's latest (θ rad, ω rad/s CCW, moved vx, vy m/s field frame);
+    at each sample time the chip gets the turn rate and the acceleration the body felt
+    since the previous sample (contacts included, robotd.sim.match_sensors.AccelSampler)
+    plus gravity, in chip axes (``imu.z_sign``'s mounting).
+    """
+    from robotd.sensors.imu.accel import chip_specific_force
+    from robotd.sim.match_sensors import AccelSampler
+
+    accel = AccelSampler()
+
+    def motion(t_ns: int) -> ChipTruth:
+        th, omega, vx, vy = read()
+        ax, ay = accel(t_ns, vx, vy, th)
+        return ((0.0, 0.0, -z_sign * omega), chip_specific_force(ax, ay, z_sign))
+
+    return motion
+
+
 class SimRobot:
     """World + simulated MCU + fake MPU6050 + rendered camera; ``start``/``close`` it."""
 
@@ -118,7 +144,7 @@ class SimRobot:
         self.world = World(cfg, self.seed)
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
         self._motion = (0.0, 0.0, 0.0, 0.0)  # θ, ω, moved vx, vy after the last physics step
-        self.imu_bus.set_motion_fn(self._chip_motion(cfg.imu.z_sign))
+        self.imu_bus.set_motion_fn(chip_motion(cfg.imu.z_sign, lambda: self._motion))
         self.mcu = SimulatedMcu(
             ticks_per_rev=cfg.drive.ticks_per_rev,
             max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s,
@@ -184,21 +210,6 @@ class SimRobot:
         await asyncio.to_thread(self.mcu.close)
 
     # --- physics ------------------------------------------------------------------------
-
-    def _chip_motion(self, z_sign: int) -> Any:
-        """The fake MPU6050's truth at a sample time: the turn rate, and the acceleration the
-        body felt since the last sample (contacts included) plus gravity, in chip axes."""
-        from robotd.sensors.imu.accel import chip_specific_force
-        from robotd.sim.match_sensors import AccelSampler
-
-        accel = AccelSampler()
-
-        def motion(t_ns: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-            th, omega, vx, vy = self._motion
-            ax, ay = accel(t_ns, vx, vy, th)
-            return ((0.0, 0.0, -z_sign * omega), chip_specific_force(ax, ay, z_sign))
-
-        return motion
 
     def _physics(self) -> None:
         period = 1.0 / PHYSICS_RATE_HZ

@@ -47,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
+_Row = tuple[int, bool, float, float, float, float]  # t_ns, agrees, residual x y, fix x y
 
 
 @dataclass(frozen=True)
@@ -98,19 +99,16 @@ class KidnapDetector:
         self.push_spread_m = push_spread_m
         self.mirror_center = mirror_center
         self.mirror_tol_m = mirror_tol_m
-        self._recent: list[tuple[int, bool, float, float, float, float]] = []
         self.n_recent = math.ceil(min_rejects / max(reject_frac, 1e-9))
         self.slip_factor = max(1, slip_factor)
-        self._log: deque[tuple[int, bool, float, float, float, float]] = deque(
-            maxlen=self.n_recent * self.slip_factor
-        )
+        self._log: deque[_Row] = deque(maxlen=self.n_recent * self.slip_factor)
 
-    def _mirror_like(self, offset_spread: float) -> bool:
+    def _mirror_like(self, disagreeing: list[_Row], offset_spread: float) -> bool:
         """True when the disagreeing fixes look like the field's mirror of the estimate."""
         if self.mirror_center is None:
             return False
         c = np.asarray(self.mirror_center)
-        rows = [(x, y, a, b) for _, ok, x, y, a, b in self._recent if not ok]
+        rows = [(x, y, a, b) for _, _, x, y, a, b in disagreeing]
         zr = np.asarray(rows)
         if not np.isfinite(zr).all():
             return False
@@ -145,9 +143,10 @@ class KidnapDetector:
         if agrees:
             return None
         factor = self.slip_factor if slipping else 1
-        self._recent = list(self._log)[-self.n_recent * factor :]
-        rejected = [(x, y) for _, ok, x, y, _, _ in self._recent if not ok]
-        n_rej, n_all = len(rejected), len(self._recent)
+        recent = list(self._log)[-self.n_recent * factor :]
+        disagreeing = [row for row in recent if not row[1]]
+        rejected = [(x, y) for _, _, x, y, _, _ in disagreeing]
+        n_rej, n_all = len(rejected), len(recent)
         if n_rej < self.min_rejects * factor:
             return None
         r = np.asarray(rejected)
@@ -156,10 +155,10 @@ class KidnapDetector:
         spread = float(mad.max())
         if spread > self.spread_m:
             return None
-        if self._mirror_like(spread):
+        if self._mirror_like(disagreeing, spread):
             return None
         if math.hypot(*med) < self.shift_m and not bumped:  # a push, not a kidnapping: stricter
-            z = np.asarray([(a, b) for _, ok, _, _, a, b in self._recent if not ok])
+            z = np.asarray([(a, b) for _, _, _, _, a, b in disagreeing])
             span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
             if span < self.min_span_m or spread > self.push_spread_m:
                 return None

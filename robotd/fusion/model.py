@@ -39,6 +39,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from robotd.kinematics import field_to_robot
+
 FloatArray = npt.NDArray[np.float64]
 
 X, Y, TH, U, V, BIAS, CV, CW = range(8)
@@ -110,8 +112,7 @@ def field_velocity(state: FloatArray) -> tuple[float, float]:
 
 def body_from_field(vx_f: float, vy_f: float, theta: float) -> tuple[float, float]:
     """Eq. 3: field-frame velocity (m/s) at heading θ (rad) -> robot-frame (u = ẋ_r, v = ẏ_r)."""
-    s, c = math.sin(theta), math.cos(theta)
-    return (s * vx_f - c * vy_f, c * vx_f + s * vy_f)
+    return field_to_robot(vx_f, vy_f, theta)
 
 
 def propagate(

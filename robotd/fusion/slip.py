@@ -12,12 +12,15 @@ velocity.
 :class:`SlipMonitor` holds the small state machine (snapshotted with the filter, so a
 replay decides exactly as the first pass did):
 
-- a *bump* — an accelerometer sample at the rail of its range, i.e. a collision whose
-  velocity change the sensor could not measure — starts a slip episode at once and
-  widens the velocity covariance by ``bump_dv_m_s`` per saturated axis (the velocity
-  after the hit is unknown; vision fixes then pull position and velocity over);
-- ``slip_start_samples`` odometry samples in a row whose innovation is beyond
-  ``slip_chi2`` start one too (a push without a hard hit, a spin-up);
+- a *hit* — an accelerometer sample over ``bump_accel_m_s2``, harder than the drive can
+  push — starts a slip episode at once, and the accelerometer carries the velocity from
+  that sample on; a *bump* — a sample at the rail of the range, a collision whose
+  velocity change the sensor could not measure — does too, and the filter also widens
+  the velocity covariance by ``bump_dv_m_s`` per axis (robotd.fusion.resets);
+- :meth:`SlipMonitor.odometry` can also start one after ``slip_start_samples`` odometry
+  samples in a row beyond ``slip_chi2``, but the filter only consults it *during* an
+  episode: outside one the wheels are the velocity input, so their innovation cannot
+  show slip (a skid without a hit goes undetected);
 - during the episode odometry is not used; it ends when ``slip_end_samples`` samples in
   a row agree with the filter's velocity within ``slip_agree_m_s`` plus twice their own
   noise, or after ``slip_max_s`` (the filter's velocity may have drifted by then: it is
@@ -67,7 +70,7 @@ class SlipMonitor:
         return self.active or (self.ended_ns is not None and t_ns - self.ended_ns < after_s * 1e9)
 
     def bump(self, t_ns: int) -> bool:
-        """A saturated accelerometer sample at ``t_ns``; True when it starts an episode."""
+        """A hit or bump (accelerometer) at ``t_ns``; True when it starts an episode."""
         started = not self.active
         if started:
             self.active, self.since_ns = True, t_ns

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from robotd.config.schema import Config
+from robotd.kinematics import field_to_robot
 
 GRAVITY_M_S2 = 9.80665
 
@@ -102,12 +103,6 @@ def mean_body_accel(log: Any, t_ns: int, period_ns: int) -> tuple[float, float]:
     th = _step_at(log, t_ns)[2]
     span = 2 * half / 1e9
     return field_to_robot((v1[0] - v0[0]) / span, (v1[1] - v0[1]) / span, th)
-
-
-def field_to_robot(ax: float, ay: float, theta: float) -> tuple[float, float]:
-    """A field-frame vector (e.g. m/s²) in the robot frame at heading ``theta`` (eq. 3)."""
-    s, c = math.sin(theta), math.cos(theta)
-    return (s * ax - c * ay, c * ax + s * ay)
 
 
 class AccelSampler:
