@@ -1,6 +1,7 @@
 """Benchmark stages of the CNN localizer (issue 6: p99 <= 10 ms for the 360x360 network).
 
 * ``vision.preprocess``: paper 3.1 on a rendered 640x360 frame -> the shipped model's input;
+* ``vision.compass``: the field-line compass (robotd.vision.compass) on the same frame;
 * ``vision.cnn.shipped``: onnxruntime on the shipped model (config threads), one frame;
 * ``vision.pipeline.shipped``: ``CnnLocalizer.infer`` end to end (pre-processing, heading
   encoding, onnxruntime, probabilities -> position);
@@ -125,6 +126,14 @@ def _preprocess() -> Callable[[], Any]:
     return lambda: loc.preprocessor.run(frame)
 
 
+def _compass() -> Callable[[], Any]:
+    from robotd.vision.compass import LineCompass
+
+    cfg = Config()
+    compass, frame = LineCompass.from_config(cfg), _frame(cfg)
+    return lambda: compass.measure(frame)
+
+
 def _cnn_shipped() -> Callable[[], Any]:
     loc = _localizer()
     img, _ = loc.prepare(_frame(Config()), 0.7)
@@ -147,6 +156,7 @@ def stages() -> list[Stage]:
     """The vision stages (see the module docstring)."""
     return [
         Stage("vision.preprocess", _preprocess, n=300, warmup=10),
+        Stage("vision.compass", _compass, n=300, warmup=10),
         Stage("vision.cnn.shipped", _cnn_shipped, n=500, warmup=20, extra=_shipped_facts),
         Stage("vision.pipeline.shipped", _pipeline, n=300, warmup=10),
         Stage(

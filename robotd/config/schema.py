@@ -137,6 +137,12 @@ class VisionSection:
     green_hsv_max: list[int] = opt([85, 255, 255], doc="field green, OpenCV HSV upper")
     close_px: int = opt(15, min=0, max=99, doc="closing kernel that bridges white lines")
     min_field_fraction: float = opt(0.05, min=0.0, max=1.0, doc="less green: frame unusable")
+    line_compass: bool = opt(
+        True, doc="heading mod 90° from the field lines (robotd.vision.compass)"
+    )
+    line_compass_range_m: float = opt(
+        2.5, min=0.5, max=6.0, doc="floor radius the line compass reads"
+    )
 
 
 @dataclass(frozen=True)
@@ -187,6 +193,19 @@ class FusionSection:
 
     gate_chi2: float = opt(13.8, min=1.0, doc="Mahalanobis gate (chi2, 2 dof, 99.9 %)")
     gate_chi2_pose: float = opt(16.3, min=1.0, doc="gate for x, y, yaw poses (chi2, 3 dof, 99.9 %)")
+    gate_chi2_heading: float = opt(
+        10.8, min=1.0, doc="gate for line-compass headings (chi2, 1 dof, 99.9 %)"
+    )
+    line_heading_gate_deg: float = opt(
+        3.0, min=0.0, max=40.0, doc="line-compass headings this close always pass the gate"
+    )
+    line_heading_min_sigma_deg: float = opt(
+        0.5, min=0.01, max=20.0, doc="floor on a line-compass heading's std"
+    )
+    line_heading_max_prior_deg: float = opt(
+        10.0, min=0.1, max=40.0,
+        doc="no line-compass heading while the filter's heading std exceeds this (90° ambiguity)",
+    )  # fmt: skip
     history_s: float = opt(1.0, min=0.05, max=10.0, doc="replay window for delayed measurements")
     init_sigma_m: float = opt(3.0, min=0.001, doc="position std before any fix")
     init_sigma_deg: float = opt(180.0, min=0.01, doc="heading std before any fix")

@@ -34,6 +34,7 @@ if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
     from robotd.sensors.camera.base import Frame, FrameSource
     from robotd.vision.cnn import CnnLocalizer, CnnResult
+    from robotd.vision.compass import CompassReading, LineCompass
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +76,17 @@ def _timed_infer(
     return result, time.thread_time() - c0
 
 
+def _infer_and_compass(
+    localizer: CnnLocalizer, compass: LineCompass | None, image: np.ndarray, theta_f: float
+) -> tuple[CnnResult, float, CompassReading | None]:
+    """:func:`_timed_infer`, then the line compass on the same frame (both off the loop)."""
+    result, cpu_s = _timed_infer(localizer, image, theta_f)
+    reading = None
+    if compass is not None and image.shape[:2] == compass.frame_shape:
+        reading = compass.measure(image)
+    return result, cpu_s, reading
+
+
 def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
     """The configured frame source; the simulated robot's camera in ``robotd sim``."""
     if daemon.sim is not None:
@@ -103,6 +115,12 @@ class VisionTask:
         self._prev_image: np.ndarray | None = None
         self.frozen_run = 0  # consecutive frames identical to the one before
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
+        self.line_headings = 0  # line-compass headings the EKF accepted
+        self.compass: LineCompass | None = None
+        if cfg.vision.line_compass:
+            from robotd.vision.compass import LineCompass
+
+            self.compass = LineCompass.from_config(cfg)
         self._next_model_try = 0.0
 
     async def check_model(self) -> None:
@@ -186,8 +204,8 @@ class VisionTask:
         theta_f = d.ekf.estimate(frame.t_ns).theta
         start_ns = time.monotonic_ns()
         loop = asyncio.get_running_loop()
-        result, infer_cpu_s = await loop.run_in_executor(
-            self._executor, _timed_infer, self.localizer, frame.image, theta_f
+        result, infer_cpu_s, reading = await loop.run_in_executor(
+            self._executor, _infer_and_compass, self.localizer, self.compass, frame.image, theta_f
         )
         done_ns = time.monotonic_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.
@@ -201,8 +219,13 @@ class VisionTask:
         # time and at most the executor thread's CPU for the whole call.
         self.onnx_s_total += min(result.infer_s, infer_cpu_s)
         accepted = False
+        if reading is not None or result.usable:
+            d.feed.flush(until_ns=frame.t_ns)  # the fixes land in time order, no replay
+        if reading is not None:  # θ ≡ -ψ (mod 90°): robotd.vision.compass
+            ok = d.ekf.update_heading_mod(frame.t_ns, -reading.psi_rad, reading.sigma_rad)
+            self.line_headings += int(ok)
+            comp.tick("line_headings", 1 if ok else 0)
         if result.usable:
-            d.feed.flush(until_ns=frame.t_ns)  # the fix lands in time order, no replay
             # update_cnn fuses the local mode with its local covariance; the whole-field
             # spread of result.cov is too wide to gate a wrong cell (robotd/fusion/vision.py).
             accepted = d.ekf.update_cnn(frame.t_ns, result.probs, "cnn")

@@ -170,6 +170,25 @@ class PoseEkf(VisionFixes):
             return False
         return self.update_position(t_ns, fix.xy, fix.cov, source)
 
+    def update_heading_mod(
+        self, t_ns: int, theta: float, sigma_rad: float, period_rad: float = math.pi / 2,
+        source: str = "lines",
+    ) -> bool:  # fmt: skip
+        """A heading known up to a multiple of ``period_rad`` (rad), std ``sigma_rad``, at ``t_ns``.
+
+        The line compass (:mod:`robotd.vision.compass`) gives θ mod 90°; the candidate
+        nearest the filter's own heading at ``t_ns`` is the measurement. Refused while the
+        filter's heading std exceeds ``line_heading_max_prior_deg`` (the candidates would
+        be ambiguous) and by the ``gate_chi2_heading`` gate. Returns True when accepted.
+        Raises ValueError for a non-finite input or a period or std that is not > 0.
+        """
+        vals = (float(theta), float(sigma_rad), float(period_rad))
+        if not (all(math.isfinite(v) for v in vals) and vals[1] > 0 and vals[2] > 0):
+            raise ValueError(
+                f"heading fix needs finite theta and sigma_rad, period_rad > 0; got {vals!r}"
+            )
+        return self._add("heading_mod", t_ns, (*vals, source))
+
     def update_pose(
         self, t_ns: int, x: float, y: float, theta: float, cov3: Any, source: str = "markers"
     ) -> bool:

@@ -337,4 +337,4 @@ class EkfEngine:
         accepted = handler(ev, first)
         if first:
             ev.accepted = accepted
-            self.stats.count(_STAT_NAMES.get(ev.kind) or ev.data[2], accepted)
+            self.stats.count(_STAT_NAMES.get(ev.kind) or ev.data[-1], accepted)

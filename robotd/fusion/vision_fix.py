@@ -82,6 +82,25 @@ class VisionFixes(PoseResets):
                 self._shift(ev.shift)
         return ok
 
+    def _apply_heading_mod(self, ev: Event, first: bool) -> bool:
+        theta, sigma, period, _source = ev.data
+        kf, p = self._kf, self.params
+        if kf.P[m.TH, m.TH] > math.radians(p.line_heading_max_prior_deg) ** 2:
+            return False  # the filter cannot tell which of the candidates it is
+        z = m.wrap(theta + round((float(kf.x[m.TH]) - theta) / period) * period)
+        sig = max(sigma, math.radians(p.line_heading_min_sigma_deg))
+        y = m.wrap(z - float(kf.x[m.TH]))
+        # The chi2 gate alone would lock a confident filter out for good once its heading
+        # drifted past ~3 std (P_θθ only shrinks while lines are refused); the lines are
+        # never that wrong (robotd.vision.compass: max error ~1° on randomised frames), so
+        # residuals within line_heading_gate_deg always pass.
+        gate = None if abs(y) <= math.radians(p.line_heading_gate_deg) else p.gate_chi2_heading
+        ok, _ = self._update(
+            m.H_HEADING, kf.x[m.TH : m.TH + 1].copy(), np.array([z]), np.array([[sig * sig]]),
+            m.residual_heading, gate,
+        )  # fmt: skip
+        return ok
+
     def _inflation(self, source: str, t_ns: int) -> FloatArray:
         """Per axis, how many fixes share one error (the R inflation, >= 1).
 

@@ -76,6 +76,7 @@ class _Pending:
     t_deliver_ns: int
     result: Any
     true_xy: tuple[float, float]
+    compass: Any = None  # the line compass's reading of the same frame (or None)
 
 
 @dataclass
@@ -129,12 +130,14 @@ class _MatchRig:
         from robotd.sim.omni import OmniRenderer
         from robotd.sim.world import World
         from robotd.vision.cnn import CnnLocalizer
+        from robotd.vision.compass import LineCompass
 
         self.cfg, self.duration_s, self.seed = cfg, duration_s, seed
         rng = np.random.default_rng([seed, 0x3A7C])
         self.ref, self.kidnap = _reference(seed, duration_s, rng)
         self.cnn = CnnLocalizer.from_config(cfg)
         self.renderer = OmniRenderer(cfg, seed)
+        self.compass = LineCompass.from_config(cfg) if cfg.vision.line_compass else None
         self.world = World(cfg, seed)
         self.clock = ManualClock(T0_NS)
         self.mcu = McuModel(
@@ -356,9 +359,14 @@ class _MatchRig:
         heading = self.ekf.estimate(t_ns).theta  # the line mark uses the filter's θ_f
         result = self.cnn.infer(image, heading)
         self.trace.infer_s.append(result.infer_s)
-        self.pending.append(_Pending(t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y)))
+        reading = self.compass.measure(image) if self.compass is not None else None
+        self.pending.append(
+            _Pending(t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y), reading)
+        )
 
     def _deliver(self, p: _Pending) -> None:
+        if p.compass is not None:
+            self.ekf.update_heading_mod(p.t_capture_ns, -p.compass.psi_rad, p.compass.sigma_rad)
         r = p.result
         try:
             true_cell = self.grid.cell_of(*p.true_xy)

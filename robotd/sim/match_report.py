@@ -15,6 +15,7 @@ Definitions (all from the 100 Hz trace of true and estimated pose):
   the kidnapped robot (pushes by other robots cause legitimate ones);
   ``false_reinits``: re-initialisations that left the position further off than before;
 - ``vision_reject_frac``: share of usable CNN fixes the EKF's gate refused;
+- ``line_headings`` / ``line_headings_refused``: line-compass headings the EKF used / refused;
   ``cnn_cell_accuracy``: share of frames whose arg-max cell was the true cell;
   ``cnn_fix_rmse_m``: the raw CNN position error, to compare the fused one with.
 """
@@ -153,6 +154,10 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "hits": trace.ekf_stats.get("hits"),
         "slip_events": trace.ekf_stats.get("slip_events"),
         "odo_skipped": trace.ekf_stats.get("odo_skipped"),
+        # Line-compass headings (robotd.vision.compass): used, and refused (gate, or the
+        # filter's heading too uncertain to pick the 90° candidate).
+        "line_headings": trace.ekf_stats.get("accepted", {}).get("lines", 0),
+        "line_headings_refused": trace.ekf_stats.get("rejected", {}).get("lines", 0),
         "wall_s": trace.wall_s,
         "realtime_factor": trace.duration_s / trace.wall_s if trace.wall_s > 0 else math.nan,
     }

@@ -10,7 +10,8 @@ import pytest
 
 from robotd.config import load_config
 from robotd.errors import ConfigError
-from robotd.sim.omni import MirrorCalibration, OmniRenderer
+from robotd.sim.omni import OmniRenderer
+from robotd.vision.mirror import MirrorCalibration
 
 
 @pytest.fixture(scope="module")
