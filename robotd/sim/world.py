@@ -7,8 +7,10 @@ slip:
 
 - a systematic loss: the body moves ``sim.slip_frac`` slower than the wheels say (rollers
   creep, the carpet gives), more when turning (``2 * slip_frac``);
-- traction: the body's acceleration is limited to ``sim.traction_accel_m_s2`` — command a
-  harder change and the wheels spin, the body lags;
+- traction: the body's acceleration (field frame: the force the tyres pass on) is limited
+  to ``sim.traction_accel_m_s2`` — command a harder change and the wheels spin, the body
+  lags. Spinning while driving straight needs none (the momentum is kept, turned into the
+  new robot frame each step);
 - random slip: white noise on the body velocity, ``sim.slip_noise`` of the speed.
 
 Odometry from the wheel speeds therefore drifts from the truth the way a real robot's does.
@@ -173,7 +175,17 @@ class World:
         vx, vy, om = field_to_robot_matrix(mid).T @ self._v_robot
         self._x += float(vx) * dt_s
         self._y += float(vy) * dt_s
+        theta_before = self._theta
         self._theta = wrap_angle(self._theta + float(om) * dt_s)
+        # The body turned, its momentum did not: with no force the field-frame velocity
+        # stays, so its robot-frame form turns the other way. (Without this the velocity
+        # would turn with the body for free, and a robot spinning while it drives straight
+        # would need ω·|v| of traction just to keep its course: a skid that is not real.)
+        self._v_robot = (
+            field_to_robot_matrix(self._theta)
+            @ field_to_robot_matrix(theta_before).T
+            @ self._v_robot
+        )
         self.t_s += dt_s
         self._collide()
         if dt_s > 0:

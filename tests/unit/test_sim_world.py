@@ -53,6 +53,21 @@ def test_traction_limits_acceleration(cfg):
     assert speed <= cfg.sim.traction_accel_m_s2 * 0.05 * 1.2  # not 3 m/s at once
 
 
+def test_spinning_while_driving_straight_needs_no_traction(cfg):
+    # 1.8 m/s along +y_f while spinning at 4 rad/s: the wheels' robot-frame command turns at
+    # 7.2 m/s² (over the 6 m/s² traction limit), but the body's momentum needs no force to
+    # keep its course, so it goes straight (it used to lag and curve with the spin).
+    w = World(cfg, seed=2, start=(3.0, 1.0, 0.0))
+    _drive(w, 0.0, 1.8, 0.0, 1.0, dt=0.005)  # up to speed
+    x0, y0 = w.pose[:2]
+    _drive(w, 0.0, 1.8, 4.0, 1.0, dt=0.005)
+    x1, y1 = w.pose[:2]
+    assert abs(x1 - x0) < 0.05
+    assert y1 - y0 == pytest.approx(1.8 * (1 - cfg.sim.slip_frac), rel=0.05)
+    vx, vy, _ = w.velocity
+    assert math.hypot(vx, vy - 1.8 * (1 - cfg.sim.slip_frac)) < 0.1
+
+
 def test_carpet_edge_and_kidnap(cfg):
     w = World(cfg, seed=0, start=(1.0, 1.0, math.pi / 2))
     _drive(w, -1.5, 0.0, 0.0, 3.0)
