@@ -261,6 +261,9 @@ class PoseEkf(VisionFixes):
         if self._slip.active and not self._wheels_agree(t_ns, u, v, sv, first):
             self._still = 0
             return False
+        if not self._slip.active:
+            cv = float(x[m.CV])
+            self._accel_zero.odometry(t_ns, u / cv, v / cv)
         # Zero-velocity update: wheels that have not moved a single encoder tick for a few
         # samples in a row mean a robot at rest, far more surely than the noise floor that
         # covers tick quantisation while driving. At rest the gyro reads its bias alone.
@@ -313,9 +316,16 @@ class PoseEkf(VisionFixes):
         rate, heading, accel = ev.data
         p = self.params
         if accel is not None:
+            zero = self._accel_zero
+            if self._slip.active or not math.isfinite(rate):
+                zero.interrupt()
+            elif not accel[2]:
+                zero.accel(ev.t_ns, accel[0], accel[1], rate - float(self._kf.x[m.BIAS]))
+            accel = (accel[0] - zero.offset[0], accel[1] - zero.offset[1], accel[2])
             prev = self._accel_in
             self._accel_in = (ev.t_ns, accel[0], accel[1])
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
+                zero.interrupt()
                 span_s = 0.0 if prev is None else min(ev.t_ns - prev[0], ACCEL_STALE_NS) / 1e9
                 self._bump(accel[0], accel[1], span_s)
                 self._accel_in = (ev.t_ns, 0.0, 0.0)  # the clipped value is no measurement
@@ -324,6 +334,7 @@ class PoseEkf(VisionFixes):
                 if first:
                     self.stats.bumps += 1
             elif math.hypot(accel[0], accel[1]) > p.bump_accel_m_s2:
+                zero.interrupt()
                 # A hit the sensor could still measure: harder than the drive can push, so
                 # the wheels are not what moves the body now. The accelerometer takes over
                 # the velocity from this very sample on (its impulse included).

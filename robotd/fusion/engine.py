@@ -17,6 +17,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from robotd.config.schema import FusionSection
 from robotd.field import Grid
 from robotd.fusion import model as m
+from robotd.fusion.accel_zero import AccelZero
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector
 from robotd.fusion.slip import SlipMonitor, SlipParams
@@ -117,6 +118,7 @@ class EkfEngine:
                 max_s=params.slip_max_s, bump_dv_m_s=params.bump_dv_m_s,
             )
         )  # fmt: skip
+        self._accel_zero = AccelZero()  # the accelerometer's zero, learned against the wheels
         self._q = np.zeros((m.DIM_X, m.DIM_X))
         self._t_ns: int | None = None
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
@@ -171,6 +173,7 @@ class EkfEngine:
         aux = (
             self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()),
             self._gyro_in, self._wheel_in, self._still, self._accel_in, self._slip.state(),
+            self._accel_zero.state(),
         )  # fmt: skip
         return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
 
@@ -179,8 +182,9 @@ class EkfEngine:
         self._kf.P = snap.p.copy()
         self._t_ns = snap.t_ns
         (odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still,
-         self._accel_in, slip) = snap.aux  # fmt: skip
+         self._accel_in, slip, zero) = snap.aux  # fmt: skip
         self._slip.restore(slip)
+        self._accel_zero.restore(zero)
         self._odometer = odo.copy()
         self._vision = dict(vis)
 

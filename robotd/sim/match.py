@@ -245,6 +245,9 @@ class _MatchRig:
             self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
         if not self.gyro.calibrated:
             raise RuntimeError("gyro calibration did not finish while the robot stood still")
+        # A robot shoved off its spot while it stood is put back for the kick-off (the
+        # referee's placement): set_pose below must tell the truth.
+        self.world.kidnap(*start)
         t_start = self.t_start_ns = self.clock.now_ns()
         self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
         self.ekf.set_pose(t_start, *start)
