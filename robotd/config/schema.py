@@ -300,6 +300,23 @@ class FusionSection:
     bump_dv_m_s: float = opt(
         1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
     )
+    traction_window_s: float = opt(
+        0.2, min=0.01, max=2.0, doc="traction check window (robotd.fusion.traction)"
+    )
+    traction_threshold_m_s: float = opt(
+        0.35, min=0.0, max=10.0,
+        doc="wheels' velocity change beyond the accelerometer's by this: a skid; 0 = off",
+    )  # fmt: skip
+    vision_inflation_slip: bool = opt(
+        False, doc="while slipping, inflate R for correlated cell errors as when driving"
+    )
+    vision_velocity_coupling_calm: float = opt(
+        0.0, min=0.0, max=1.0,
+        doc="while slipping, the velocity share once vision_calm_after_s passed without a hit",
+    )  # fmt: skip
+    vision_calm_after_s: float = opt(
+        0.5, min=0.0, max=10.0, doc="seconds after the last hit before the calm coupling applies"
+    )
     vision_velocity_coupling_slip: float = opt(
         0.0,
         min=0.0,

@@ -86,7 +86,15 @@ class PoseEkf(VisionFixes):
         The velocity is turned back into the body frame (eq. 3) with the filter's own
         heading at ``t_ns``. Returns True when applied (False if older than the history).
         """
-        return self._add("odo_f", t_ns, (float(vx_f), float(vy_f), float(omega)))
+        ok = self._add("odo_f", t_ns, (float(vx_f), float(vy_f), float(omega)))
+        self._start_skid()
+        return ok
+
+    def _start_skid(self) -> None:
+        """A skid the traction check found: a slip episode from its start (history + replay)."""
+        start, self._skid_at = self._skid_at, None
+        if start is not None:
+            self._add("skid", start, ())
 
     def update_wheels(self, t_ns: int, wheel_rad_s: FloatArray) -> bool:
         """Wheel angular speeds (rad/s, one per wheel) measured at ``t_ns``.
@@ -98,7 +106,9 @@ class PoseEkf(VisionFixes):
         w = np.asarray(wheel_rad_s, dtype=np.float64).reshape(-1)
         body = self.drive.body_velocity_robot(w)
         slip = self.drive.residual(w) * float(np.mean(self.drive.r))
-        return self._add("odo_b", t_ns, (float(body[0]), float(body[1]), float(body[2]), slip))
+        ok = self._add("odo_b", t_ns, (float(body[0]), float(body[1]), float(body[2]), slip))
+        self._start_skid()
+        return ok
 
     def update_gyro(
         self, t_ns: int, rate_rad_s: float, heading_rad: float | None = None, accel: Any = None
@@ -264,6 +274,8 @@ class PoseEkf(VisionFixes):
         if not self._slip.active:
             cv = float(x[m.CV])
             self._accel_zero.odometry(t_ns, u / cv, v / cv)
+            if first and self._traction is not None:
+                self._skid_at = self._traction.odometry(t_ns, u / cv, v / cv)
         # Zero-velocity update: wheels that have not moved a single encoder tick for a few
         # samples in a row mean a robot at rest, far more surely than the noise floor that
         # covers tick quantisation while driving. At rest the gyro reads its bias alone.
@@ -285,6 +297,15 @@ class PoseEkf(VisionFixes):
             r = np.eye(2) * sv * sv
             hx = m.odometry_model(x, None, self._h_odo2)
             self._update(self._h_odo2, hx, np.array([u, v]), r, m.residual_plain, None)
+        return True
+
+    def _apply_skid(self, ev: Event, first: bool) -> bool:
+        # From here the accelerometer carries the velocity, the wheels are re-judged.
+        if self._slip.start(ev.t_ns) and first:
+            self.stats.slip_events += 1
+            self.stats.skids += 1
+            log.info("skid: the wheels changed speed without the body (traction check)")
+        self._accel_zero.interrupt()
         return True
 
     def _wheels_agree(self, t_ns: int, u: float, v: float, sv: float, first: bool) -> bool:
@@ -316,12 +337,18 @@ class PoseEkf(VisionFixes):
         rate, heading, accel = ev.data
         p = self.params
         if accel is not None:
-            zero = self._accel_zero
+            zero, traction = self._accel_zero, self._traction
+            om = rate - float(self._kf.x[m.BIAS])
             if self._slip.active or not math.isfinite(rate):
                 zero.interrupt()
             elif not accel[2]:
-                zero.accel(ev.t_ns, accel[0], accel[1], rate - float(self._kf.x[m.BIAS]))
+                zero.accel(ev.t_ns, accel[0], accel[1], om)
             accel = (accel[0] - zero.offset[0], accel[1] - zero.offset[1], accel[2])
+            if first and traction is not None:
+                if self._slip.active or accel[2] or not math.isfinite(om):
+                    traction.reset()
+                else:
+                    traction.accel(ev.t_ns, accel[0], accel[1], om)
             prev = self._accel_in
             self._accel_in = (ev.t_ns, accel[0], accel[1])
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now

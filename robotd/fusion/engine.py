@@ -21,6 +21,7 @@ from robotd.fusion.accel_zero import AccelZero
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector
 from robotd.fusion.slip import SlipMonitor, SlipParams
+from robotd.fusion.traction import TractionCheck
 from robotd.fusion.types import FloatArray, FusionStats
 from robotd.fusion.vision import CellFixer
 from robotd.kinematics import OmniDrive
@@ -73,6 +74,7 @@ def _mahalanobis2(y: FloatArray, s: FloatArray) -> float:
 
 _STAT_NAMES = {
     "odo_f": "odometry", "odo_b": "odometry", "gyro": "gyro", "set": "set_pose", "heading": "set_heading",
+    "skid": "traction",
 }  # fmt: skip
 
 
@@ -119,6 +121,12 @@ class EkfEngine:
             )
         )  # fmt: skip
         self._accel_zero = AccelZero()  # the accelerometer's zero, learned against the wheels
+        # Skids without a hit (arrival order, not replayed); None when switched off.
+        self._traction = (
+            TractionCheck(params.traction_window_s, params.traction_threshold_m_s)
+            if params.traction_threshold_m_s > 0 else None
+        )  # fmt: skip
+        self._skid_at: int | None = None  # a skid's start found by the last odometry sample
         self._q = np.zeros((m.DIM_X, m.DIM_X))
         self._t_ns: int | None = None
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
@@ -135,6 +143,8 @@ class EkfEngine:
         self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
         self._vision_damp_slip = self._vision_damp.copy()
         self._vision_damp_slip[[m.U, m.V]] = params.vision_velocity_coupling_slip
+        self._vision_damp_calm = self._vision_damp.copy()
+        self._vision_damp_calm[[m.U, m.V]] = params.vision_velocity_coupling_calm
         # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
         # bias-heading correlation it also rewrites the heading as if the new bias had held
         # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.

@@ -56,14 +56,19 @@ class SlipMonitor:
         self.bad = 0  # odometry samples over the gate in a row (not slipping yet)
         self.agree = 0  # agreeing samples in a row (slipping)
         self.ended_ns: int | None = None  # when the last episode ended
+        self.hit_ns: int | None = None  # the last hit or bump
 
-    def state(self) -> tuple[bool, int, int, int, int | None]:
+    def state(self) -> tuple[bool, int, int, int, int | None, int | None]:
         """The state as a tuple (for snapshots)."""
-        return (self.active, self.since_ns, self.bad, self.agree, self.ended_ns)
+        return (self.active, self.since_ns, self.bad, self.agree, self.ended_ns, self.hit_ns)
 
-    def restore(self, state: tuple[bool, int, int, int, int | None]) -> None:
+    def restore(self, state: tuple[bool, int, int, int, int | None, int | None]) -> None:
         """Back to a :meth:`state` tuple."""
-        self.active, self.since_ns, self.bad, self.agree, self.ended_ns = state
+        self.active, self.since_ns, self.bad, self.agree, self.ended_ns, self.hit_ns = state
+
+    def calm_for(self, t_ns: int) -> float:
+        """Seconds since the last hit or bump at ``t_ns`` (inf if none)."""
+        return float("inf") if self.hit_ns is None else (t_ns - self.hit_ns) / 1e9
 
     def recent(self, t_ns: int, after_s: float) -> bool:
         """True while slipping or within ``after_s`` seconds after the last episode ended."""
@@ -75,6 +80,14 @@ class SlipMonitor:
         if started:
             self.active, self.since_ns = True, t_ns
         self.agree = 0
+        self.hit_ns = t_ns
+        return started
+
+    def start(self, t_ns: int) -> bool:
+        """A skid found by the traction check at ``t_ns``; True when it starts an episode."""
+        started = not self.active
+        if started:
+            self.active, self.since_ns, self.agree = True, t_ns, 0
         return started
 
     def end(self, t_ns: int) -> None:

@@ -60,6 +60,7 @@ class FusionStats:
     hits: int = 0  # accelerometer samples over bump_accel_m_s2 within range (collisions)
     slip_events: int = 0  # episodes of odometry disagreeing with the accelerometer
     odo_skipped: int = 0  # odometry samples not used while slipping
+    skids: int = 0  # slip episodes started by the traction check (no hit)
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -91,4 +92,5 @@ class FusionStats:
             "slip_events": self.slip_events,
             "hits": self.hits,
             "odo_skipped": self.odo_skipped,
+            "skids": self.skids,
         }
