@@ -58,32 +58,26 @@ def test_a_real_acceleration_felt_by_the_accelerometer_is_no_skid() -> None:
     assert _feed(check, 4.0, u, a) == []
 
 
-def test_the_turn_of_the_body_frame_is_no_skid() -> None:
-    # Constant field velocity (1 m/s) while turning at 2 rad/s: the robot-frame velocity
-    # rotates, u̇ = ω·v and v̇ = -ω·u with no felt acceleration at all.
+def _turning(omega: float, omega_told: float) -> list[int]:
+    """Constant field velocity (1 m/s) while turning at ``omega`` rad/s: the robot-frame
+    velocity rotates (u̇ = ω·v, v̇ = -ω·u) and nothing is felt. The check is told the
+    turn rate ``omega_told``. Returns the skid starts it reported."""
     check = TractionCheck(window_s=0.2, threshold_m_s=0.35)
-    omega = 2.0
     found = []
     for k in range(600):
         t = k * 5 * MS
         s = k * 0.005
+        check.accel(t, 0.0, 0.0, omega_told)
         u, v = math.cos(omega * s), -math.sin(omega * s)
-        check.accel(t, 0.0, 0.0, omega)
         if k % 2 == 0 and (start := check.odometry(t, u, v)) is not None:
             found.append(start)
-    assert found == []
-    # Without the turn term the same data would look like a 0.4 m/s change per 0.2 s.
-    blind = TractionCheck(window_s=0.2, threshold_m_s=0.35)
-    starts = []
-    for k in range(600):
-        t = k * 5 * MS
-        s = k * 0.005
-        blind.accel(t, 0.0, 0.0, 0.0)
-        if k % 2 == 0:
-            start = blind.odometry(t, math.cos(omega * s), -math.sin(omega * s))
-            if start is not None:
-                starts.append(start)
-    assert starts
+    return found
+
+
+def test_the_turn_of_the_body_frame_is_no_skid() -> None:
+    assert _turning(2.0, omega_told=2.0) == []
+    # Without the turn term the same data look like a 0.4 m/s change per 0.2 s.
+    assert _turning(2.0, omega_told=0.0)
 
 
 def test_without_an_accelerometer_nothing_is_checked() -> None:
