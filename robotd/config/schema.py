@@ -329,6 +329,10 @@ class FusionSection:
     slip_max_residual_m: float = opt(
         1.5, min=0.1, doc="while slipping, vision fixes further than this off are refused"
     )
+    slip_vouch_m_s: float = opt(
+        0.3, min=0.0, max=2.0,
+        doc="slip ends when a second of fixes drifts as the wheels claim, within this; 0 = off",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -316,6 +316,8 @@ class PoseEkf(VisionFixes):
         y = np.array([u, v]) - hx
         d2 = _mahalanobis2(y, h @ kf.P @ h.T + np.eye(2) * sv * sv)
         was = self._slip.active
+        if self._wheels_vouched(t_ns, y):
+            return True
         # Wheels that have not moved a tick: the robot does not slide on for long.
         miss = 0.0 if u == v == 0.0 else math.hypot(*y)
         verdict = self._slip.odometry(t_ns, d2, miss, sv)

@@ -24,6 +24,7 @@ from robotd.fusion.slip import SlipMonitor, SlipParams
 from robotd.fusion.traction import TractionCheck
 from robotd.fusion.types import FloatArray, FusionStats
 from robotd.fusion.vision import CellFixer
+from robotd.fusion.vouch import VouchParams, WheelVouch
 from robotd.kinematics import OmniDrive
 
 log = logging.getLogger("robotd.fusion.ekf")
@@ -120,6 +121,8 @@ class EkfEngine:
                 max_s=params.slip_max_s, bump_dv_m_s=params.bump_dv_m_s,
             )
         )  # fmt: skip
+        # Fixes that vouch for the wheels end an episode whose velocity went wrong.
+        self._vouch = WheelVouch(VouchParams(agree_m_s=params.slip_vouch_m_s or 1.0))  # 0: unused
         self._accel_zero = AccelZero()  # the accelerometer's zero, learned against the wheels
         # Skids without a hit (arrival order, not replayed); None when switched off.
         self._traction = (
@@ -183,7 +186,7 @@ class EkfEngine:
         aux = (
             self._odometer.copy(), self._gyro_offset, self._source, tuple(self._vision.items()),
             self._gyro_in, self._wheel_in, self._still, self._accel_in, self._slip.state(),
-            self._accel_zero.state(),
+            self._accel_zero.state(), self._vouch.state(),
         )  # fmt: skip
         return Snapshot(t_ns, self._kf.x.copy(), self._kf.P.copy(), aux)
 
@@ -192,8 +195,9 @@ class EkfEngine:
         self._kf.P = snap.p.copy()
         self._t_ns = snap.t_ns
         (odo, self._gyro_offset, self._source, vis, self._gyro_in, self._wheel_in, self._still,
-         self._accel_in, slip, zero) = snap.aux  # fmt: skip
+         self._accel_in, slip, zero, vouch) = snap.aux  # fmt: skip
         self._slip.restore(slip)
+        self._vouch.restore(vouch)
         self._accel_zero.restore(zero)
         self._odometer = odo.copy()
         self._vision = dict(vis)

@@ -24,13 +24,10 @@ class PoseResets(EkfEngine):
             kf.P[:, 0:2] = 0.0
             kf.P[0, 0] = kf.P[1, 1] = p.kidnap_sigma_m**2
             self._source = "reinit"
-            if self._slip.active:
-                # The velocity was re-learned from fixes that were off by the whole jump:
-                # forget it, and let the wheels (the robot was put down) measure it again.
-                kf.P[m.U : m.V + 1, :] = 0.0
-                kf.P[:, m.U : m.V + 1] = 0.0
-                kf.P[m.U, m.U] = kf.P[m.V, m.V] = p.bump_dv_m_s**2
-                self._slip.end(self._t_ns or 0)
+            # The velocity stays, and so does a slip episode: while slipping, fixes do not
+            # reach the velocity (the accelerometer carries it), so the jump did not
+            # spoil it; the wheels meanwhile may lie (a robot put down spins them, and the
+            # safety gate's stop for the lost pose makes them skid).
         else:  # pushed: let the next fixes pull the position over
             kf.P[0, 0] += offset[0] ** 2 + p.kidnap_sigma_m**2 / 4
             kf.P[1, 1] += offset[1] ** 2 + p.kidnap_sigma_m**2 / 4

@@ -21,10 +21,15 @@ replay decides exactly as the first pass did):
   samples in a row beyond ``slip_chi2``, but the filter only consults it *during* an
   episode: outside one the wheels are the velocity input, so their innovation cannot
   show slip (a skid without a hit goes undetected);
+- a *skid* — the wheels changing speed without the body, found by the traction check
+  (robotd.fusion.traction) — starts one too, back-dated to the start of its window;
 - during the episode odometry is not used; it ends when ``slip_end_samples`` samples in
   a row agree with the filter's velocity within ``slip_agree_m_s`` plus twice their own
-  noise, or after ``slip_max_s`` (the filter's velocity may have drifted by then: it is
-  widened so the wheels take over again).
+  noise, when a second of vision fixes drifts from the filter's track as the wheels say
+  (robotd.fusion.vouch: the velocity the episode carried was wrong, the wheels are right),
+  or after ``slip_max_s`` (the filter's velocity may have drifted by then); in the last
+  two cases the velocity is widened so the wheels take over again. A kidnap
+  re-initialisation moves the position only: the episode and its velocity go on.
 """
 
 from __future__ import annotations

@@ -61,6 +61,7 @@ class FusionStats:
     slip_events: int = 0  # episodes of odometry disagreeing with the accelerometer
     odo_skipped: int = 0  # odometry samples not used while slipping
     skids: int = 0  # slip episodes started by the traction check (no hit)
+    vouched: int = 0  # slip episodes ended because the fixes drifted as the wheels said
 
     def count(self, source: str, accepted: bool) -> None:
         """Count one measurement of ``source``."""
@@ -93,4 +94,5 @@ class FusionStats:
             "hits": self.hits,
             "odo_skipped": self.odo_skipped,
             "skids": self.skids,
+            "vouched": self.vouched,
         }

@@ -56,6 +56,14 @@ class VisionFixes(PoseResets):
             ok, y = self._update(
                 m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep, damp=damp,
             )  # fmt: skip
+            if ok and self._slip.active and p.slip_vouch_m_s > 0:
+                self._vouch.follow(self._slip.since_ns)
+                pull = self._kf.x[:2] - hx
+                was = self._vouch.vouched
+                now = self._vouch.fix(ev.t_ns, (float(y[0]), float(y[1])), (pull[0], pull[1]))
+                if now and first and not was:
+                    self.stats.vouched += 1
+                    log.info("slip ends: a second of fixes drifts as the wheels say")
         if ok:
             self._vision[source] = (ev.t_ns, self._odometer.copy())
             self._source = source
@@ -106,6 +114,25 @@ class VisionFixes(PoseResets):
             m.residual_heading, gate,
         )  # fmt: skip
         return ok
+
+    def _wheels_vouched(self, t_ns: int, miss: FloatArray) -> bool:
+        """While slipping, odometry at ``t_ns`` that misses the filter's velocity by
+        ``miss`` (robot frame, m/s): True when the fixes vouched for the wheels
+        (robotd.fusion.vouch) — the episode ends and the velocity is widened so the wheels
+        take over; else the claim is noted for the next fix."""
+        if self.params.slip_vouch_m_s <= 0:
+            return False
+        kf, vouch = self._kf, self._vouch
+        vouch.follow(self._slip.since_ns)
+        if vouch.vouched:
+            self._slip.end(t_ns)
+            for i, yi in ((m.U, miss[0]), (m.V, miss[1])):
+                kf.P[i, i] = max(kf.P[i, i], yi * yi)
+            return True
+        th = float(kf.x[m.TH])
+        s, c = math.sin(th), math.cos(th)
+        vouch.wheels(s * miss[0] + c * miss[1], -c * miss[0] + s * miss[1])  # eq. 3 transposed
+        return False
 
     def _inflation(self, source: str, t_ns: int) -> FloatArray:
         """Per axis, how many fixes share one error (the R inflation, >= 1).

@@ -155,6 +155,7 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "slip_events": trace.ekf_stats.get("slip_events"),
         "odo_skipped": trace.ekf_stats.get("odo_skipped"),
         "skids": trace.ekf_stats.get("skids"),
+        "vouched": trace.ekf_stats.get("vouched"),
         # Line-compass headings (robotd.vision.compass): used, and refused (gate, or the
         # filter's heading too uncertain to pick the 90° candidate).
         "line_headings": trace.ekf_stats.get("accepted", {}).get("lines", 0),

@@ -185,16 +185,25 @@ def test_a_side_hit_stops_only_the_motion_into_it(cfg) -> None:
     assert u == pytest.approx(0.0, abs=0.02) and v == pytest.approx(1.0, abs=0.05)
 
 
-def test_a_kidnap_verdict_while_slipping_forgets_the_velocity_and_ends_the_episode(cfg) -> None:
+def test_a_kidnap_verdict_while_slipping_keeps_the_velocity_and_the_episode(cfg) -> None:
+    # While slipping the fixes do not reach the velocity (the accelerometer carries it),
+    # so a re-initialisation leaves it; the wheels of a robot just put down (and stopped
+    # by the safety gate for its lost pose) may be skidding, so the episode goes on.
     ekf = PoseEkf.from_config(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
     k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
     _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))
-    ekf._kf.P[0, 3] = ekf._kf.P[3, 0] = 0.3  # as if fixes had taught the velocity
+    ekf._kf.P[0, 3] = ekf._kf.P[3, 0] = 0.3
+    velocity, p_vel = ekf.state[3:5].copy(), ekf.covariance[3:5, 3:5].copy()
     ekf._shift((2.0, 1.5))  # picked up and put down 2.5 m away
     p = ekf.covariance
-    assert not ekf._slip.active
-    assert p[3, 3] == pytest.approx(cfg.fusion.bump_dv_m_s**2) and p[0, 3] == 0.0
+    assert ekf._slip.active
+    assert ekf.state[0] == pytest.approx(5.0, abs=0.05) and ekf.state[1] == pytest.approx(
+        5.5, abs=0.05
+    )
+    np.testing.assert_array_equal(ekf.state[3:5], velocity)
+    np.testing.assert_array_equal(p[3:5, 3:5], p_vel)
+    assert p[0, 3] == 0.0 and p[0, 0] == pytest.approx(cfg.fusion.kidnap_sigma_m**2)
 
 
 def test_a_hit_within_range_starts_slip_and_its_impulse_moves_the_velocity(cfg) -> None:
