@@ -12,12 +12,21 @@ state); when the mismatch over ``window_s`` exceeds ``threshold_m_s`` it returns
 window's start time, and the filter starts a slip episode *there* (inserted into its
 history, so the odometry of the window is re-judged and the velocity the wheels had
 wrongly built up is undone).
+
+The accelerometer has to earn that say first: the check is armed only after
+``ARM_WINDOWS`` separate windows in which the wheels changed speed by at least
+``ARM_DV_M_S`` and the accelerometer felt the same change. An accelerometer that does
+not sense the motion — stuck, mounted wrong, a simulated MCU whose IMU feels only
+gravity — would otherwise call every start a skid and freeze the estimate.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+
+ARM_WINDOWS = 3  # confirming windows before the check may report a skid
+ARM_DV_M_S = 0.3  # the wheels' speed change that makes a window confirming, m/s
 
 
 class TractionCheck:
@@ -35,6 +44,13 @@ class TractionCheck:
         self._integral = [0.0, 0.0]  # ∫(a + turn term) dt since start, m/s
         self._last_acc_ns: int | None = None
         self.skids = 0
+        self.confirmed = 0  # windows in which the accelerometer felt what the wheels did
+        self._confirmed_ns: int | None = None
+
+    @property
+    def armed(self) -> bool:
+        """True once the accelerometer has shown that it feels the robot's motion."""
+        return self.confirmed >= ARM_WINDOWS
 
     def reset(self) -> None:
         """Forget the history (a slip episode, a hit, a re-initialisation)."""
@@ -68,10 +84,19 @@ class TractionCheck:
         t0, u0, v0, iu0, iv0 = odo[0]
         if t_ns - t0 < self.window_ns:
             return None
-        miss = math.hypot(
-            (u - u0) - (self._integral[0] - iu0), (v - v0) - (self._integral[1] - iv0)
-        )
+        du, dv = u - u0, v - v0
+        miss = math.hypot(du - (self._integral[0] - iu0), dv - (self._integral[1] - iv0))
         if miss <= self.threshold:
+            last = self._confirmed_ns
+            if (
+                math.hypot(du, dv) >= ARM_DV_M_S
+                and miss <= 0.5 * math.hypot(du, dv)
+                and (last is None or t_ns - last >= self.window_ns)
+            ):
+                self.confirmed += 1
+                self._confirmed_ns = t_ns
+            return None
+        if not self.armed:
             return None
         self.skids += 1
         self.reset()

@@ -33,10 +33,37 @@ def _feed(check: TractionCheck, seconds: float, wheel_u, accel_x, omega: float =
     return found
 
 
-def test_wheels_spinning_up_without_the_body_is_a_skid_dated_to_the_window_start() -> None:
+def _shuttle_u(s: float) -> float:
+    """Forward speed (m/s) of a robot shuttling 0 -> 1 -> 0 m/s at 2 m/s², once a second."""
+    phase = s % 1.0
+    return 2.0 * phase if phase < 0.5 else 2.0 * (1.0 - phase)
+
+
+def _shuttle_a(s: float) -> float:
+    return 2.0 if s % 1.0 < 0.5 else -2.0
+
+
+def _armed() -> tuple[TractionCheck, int]:
+    """A check whose accelerometer felt 3 s of shuttling (it arms), and the next time."""
     check = TractionCheck(window_s=0.2, threshold_m_s=0.35)
+    assert _feed(check, 3.0, _shuttle_u, _shuttle_a) == []
+    assert check.armed
+    return check, 3_000 * MS
+
+
+def test_an_accelerometer_that_never_felt_the_motion_reports_no_skid() -> None:
+    # Stuck, mounted wrong, or a simulated MCU whose IMU feels only gravity: the wheels
+    # shuttle, the accelerometer reads nothing. Each start would look like a skid.
+    check = TractionCheck(window_s=0.2, threshold_m_s=0.35)
+    assert _feed(check, 5.0, _shuttle_u, lambda s: 0.0) == []
+    assert not check.armed and check.confirmed == 0
+
+
+def test_wheels_spinning_up_without_the_body_is_a_skid_dated_to_the_window_start() -> None:
+    check, t0 = _armed()
     # 1 s standing, then the wheels ramp to 1 m/s in 0.1 s; the body does not move.
-    starts = _feed(check, 2.0, lambda s: min(1.0, max(0.0, (s - 1.0) * 10)), lambda s: 0.0)
+    starts = _feed(check, 2.0, lambda s: min(1.0, max(0.0, (s - 1.0) * 10)), lambda s: 0.0, t0=t0)
+    starts = [t - t0 for t in starts]
     assert starts and check.skids == len(starts)
     # First reported when the window's change passes 0.35 m/s (at ~1.04 s); dated 0.2 s
     # earlier, before the ramp began, so the filter re-judges all the odometry of the ramp.
@@ -55,17 +82,19 @@ def test_a_real_acceleration_felt_by_the_accelerometer_is_no_skid() -> None:
     def a(s: float) -> float:
         return (4.0 if 1.0 <= s < 1.5 else 0.0) - (4.0 if 2.5 <= s < 3.0 else 0.0)
 
-    assert _feed(check, 4.0, u, a) == []
+    check, t0 = _armed()
+    assert _feed(check, 4.0, u, a, t0=t0) == []
 
 
 def _turning(omega: float, omega_told: float) -> list[int]:
     """Constant field velocity (1 m/s) while turning at ``omega`` rad/s: the robot-frame
     velocity rotates (u̇ = ω·v, v̇ = -ω·u) and nothing is felt. The check is told the
     turn rate ``omega_told``. Returns the skid starts it reported."""
-    check = TractionCheck(window_s=0.2, threshold_m_s=0.35)
+    check, t0 = _armed()
+    t0 += 200 * MS  # a gap: the check starts its window afresh, still armed
     found = []
     for k in range(600):
-        t = k * 5 * MS
+        t = t0 + k * 5 * MS
         s = k * 0.005
         check.accel(t, 0.0, 0.0, omega_told)
         u, v = math.cos(omega * s), -math.sin(omega * s)
@@ -94,11 +123,12 @@ def test_bad_parameters_are_refused() -> None:
         TractionCheck(window_s=0.0, threshold_m_s=0.35)
 
 
-def _ekf_drive(ekf: PoseEkf, k0: int, n: int, wheel_u, accel: PlanarAccel) -> int:
-    """n gyro samples (200 Hz, heading π/2) with ``accel``; odometry at 100 Hz."""
+def _ekf_drive(ekf: PoseEkf, k0: int, n: int, wheel_u, accel) -> int:
+    """n gyro samples (200 Hz, heading π/2) with ``accel(k)`` (robot frame: forward is
+    y_r); wheel odometry at 100 Hz saying forward ``wheel_u(k)``."""
     for k in range(k0, k0 + n):
         t = T0 + k * 5 * MS
-        ekf.update_gyro(t, 0.0, None, accel=accel)
+        ekf.update_gyro(t, 0.0, None, accel=accel(k))
         if k % 2 == 0:
             ekf.update_wheels(t, ekf.drive.wheel_speeds(0.0, wheel_u(k), 0.0, math.pi / 2))
     return k0 + n
@@ -108,11 +138,13 @@ def _standing_robot_with_spinning_wheels(threshold: float) -> tuple[PoseEkf, flo
     cfg = load_config(env={}, overrides=[f"fusion.traction_threshold_m_s={threshold}"])
     ekf = PoseEkf.from_config(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
-    quiet = PlanarAccel(0.0, 0.0)
-    k = _ekf_drive(ekf, 1, 400, lambda k: 0.0, quiet)  # 2 s standing: the zero settles
+    # 3 s of shuttling that the accelerometer feels (the check arms), 2 s standing.
+    k = _ekf_drive(ekf, 1, 600, lambda k: _shuttle_u(k * 0.005),
+                   lambda k: PlanarAccel(0.0, _shuttle_a(k * 0.005)))  # fmt: skip
+    k = _ekf_drive(ekf, k, 400, lambda k: 0.0, lambda k: PlanarAccel(0.0, 0.0))
     y0 = float(ekf.state[1])
     # Wheels ramp to 1 m/s in 0.1 s and spin on for 1 s; the body stays (blocked, no hit).
-    _ekf_drive(ekf, k, 220, lambda j: min(1.0, (j - k) / 20), quiet)
+    _ekf_drive(ekf, k, 220, lambda j: min(1.0, (j - k) / 20), lambda j: PlanarAccel(0.0, 0.0))
     return ekf, float(ekf.state[1]) - y0
 
 

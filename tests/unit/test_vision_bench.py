@@ -12,6 +12,7 @@ def test_stage_names() -> None:
     names = [s.name for s in vision.stages()]
     assert names == [
         "vision.preprocess",
+        "vision.compass",
         "vision.cnn.shipped",
         "vision.pipeline.shipped",
         "vision.cnn360.fp32",
