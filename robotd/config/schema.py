@@ -143,6 +143,10 @@ class VisionSection:
     line_compass_range_m: float = opt(
         2.5, min=0.5, max=6.0, doc="floor radius the line compass reads"
     )
+    line_compass_hz: float = opt(
+        10.0, min=0.1, max=120.0,
+        doc="the daemon reads the line compass on at most this many frames a second",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

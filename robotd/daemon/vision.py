@@ -122,6 +122,7 @@ class VisionTask:
 
             self.compass = LineCompass.from_config(cfg)
         self._next_model_try = 0.0
+        self._next_compass_ns = 0  # capture time from which the next frame gets the compass
 
     async def check_model(self) -> None:
         """Load the model now (at start, off the loop) and report on health; never raises."""
@@ -204,8 +205,14 @@ class VisionTask:
         theta_f = d.ekf.estimate(frame.t_ns).theta
         start_ns = time.monotonic_ns()
         loop = asyncio.get_running_loop()
+        # The heading drifts by hundredths of a degree a second: ~10 compass readings a
+        # second bound it, and the other frames reach the pose without the ~1 ms it costs.
+        compass = None
+        if self.compass is not None and frame.t_ns >= self._next_compass_ns:
+            compass = self.compass
+            self._next_compass_ns = frame.t_ns + round(1e9 / self.cfg.vision.line_compass_hz)
         result, infer_cpu_s, reading = await loop.run_in_executor(
-            self._executor, _infer_and_compass, self.localizer, self.compass, frame.image, theta_f
+            self._executor, _infer_and_compass, self.localizer, compass, frame.image, theta_f
         )
         done_ns = time.monotonic_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.

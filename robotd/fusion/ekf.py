@@ -22,8 +22,9 @@ history + replay) in :mod:`robotd.fusion.engine`. Sources:
 
 Every input carries its capture time; late inputs are applied at that time by history +
 replay. Persistent, self-consistent vision disagreement re-initialises the position (a
-kidnapping) or widens it (a push), :mod:`robotd.fusion.kidnap`. Synchronous and
-deterministic: the class never reads a clock.
+kidnapping) or widens it (a push), :mod:`robotd.fusion.kidnap`. The accelerometer, slip
+episodes and the field-line compass: docs/FUSION.md. Synchronous and deterministic: the
+class never reads a clock.
 """
 
 from __future__ import annotations
