@@ -3,7 +3,10 @@
 - Any test that leaves a new thread running fails (a leaked grab thread or reader).
 - Any asyncio test whose event loop is blocked for longer than BLOCKING_LIMIT_S fails:
   pyproject sets ``asyncio_debug = true``, so asyncio times every callback, and we turn
-  its "slow callback" report into a failure.
+  its "slow callback" report into a failure — unless the whole process was stalled at
+  the time: a probe thread that sleeps 10 ms at a time and notes each wake-up that came
+  far too late (the VM or the scheduler held every thread, not a blocking call on the
+  loop; a blocking call that releases the GIL — sleep, I/O — leaves the probe on time).
 """
 
 from __future__ import annotations
@@ -11,8 +14,10 @@ from __future__ import annotations
 import asyncio
 import asyncio.base_events
 import logging
+import re
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 
 import pytest
@@ -36,14 +41,51 @@ def _set_debug_with_limit(self: asyncio.base_events.BaseEventLoop, enabled: bool
 asyncio.base_events.BaseEventLoop.set_debug = _set_debug_with_limit  # type: ignore[method-assign]
 
 
+STALL_PROBE_PERIOD_S = 0.01
+_stalls: deque[tuple[float, float]] = deque(maxlen=256)  # (monotonic end, length s)
+
+
+def _probe_stalls() -> None:
+    while True:
+        t0 = time.monotonic()
+        time.sleep(STALL_PROBE_PERIOD_S)
+        t1 = time.monotonic()
+        if t1 - t0 > 0.1:
+            _stalls.append((t1, t1 - t0))
+
+
+threading.Thread(target=_probe_stalls, name="test-stall-probe", daemon=True).start()
+
+
+def _process_stalled(end: float, took_s: float) -> bool:
+    """True when the probe thread, too, was held for most of a callback of ``took_s``
+    seconds that ended at monotonic ``end``."""
+    start = end - took_s - 0.05
+    held = sum(
+        min(t, end + 0.05) - max(t - length, start)
+        for t, length in list(_stalls)
+        if t > start and t - length < end + 0.05
+    )
+    return held >= 0.6 * took_s
+
+
 class _SlowCallbackCatcher(logging.Handler):
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
         self.reports: list[str] = []
+        self.stalls: list[str] = []
 
     def emit(self, record: logging.LogRecord) -> None:
         message = record.getMessage()
-        if "took" in message and "seconds" in message:  # asyncio's slow-callback warning
+        took = re.search(r" took ([0-9.]+) seconds", message)
+        if took is None:  # not asyncio's slow-callback warning
+            return
+        # The probe's wake-up may come just after the report: give it a moment.
+        end = time.monotonic()
+        time.sleep(2 * STALL_PROBE_PERIOD_S)
+        if _process_stalled(end, float(took.group(1))):
+            self.stalls.append(message)
+        else:
             self.reports.append(message)
 
 
@@ -78,3 +120,5 @@ def _fail_on_blocked_loop() -> Iterator[None]:
         logger.removeHandler(catcher)
     if catcher.reports:
         pytest.fail("event loop was blocked: " + "; ".join(catcher.reports))
+    for message in catcher.stalls:  # said, not failed: the whole process was held
+        print(f"process stall (not a blocked loop): {message[:160]}")

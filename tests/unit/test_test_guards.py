@@ -51,3 +51,24 @@ def test_guards_fail_blocking_and_leaking_tests(tmp_path: Path) -> None:
     assert "ERROR test_inner.py::test_leaks_a_thread - Failed: test leaked threads" in out, out
     assert "test_awaits_politely" not in out.split("short test summary")[-1], out
     assert proc.returncode == 1
+
+
+def test_a_whole_process_stall_is_told_apart_from_a_blocked_loop() -> None:
+    from tests import conftest
+
+    saved = list(conftest._stalls)
+    conftest._stalls.clear()
+    try:
+        # A 0.3 s callback that ended at t = 100 s: the probe held 0.28 s of it -> a stall.
+        conftest._stalls.append((99.99, 0.28))
+        assert conftest._process_stalled(100.0, 0.3)
+        # The probe on time (its only late wake-up long before): the loop itself blocked.
+        conftest._stalls.clear()
+        conftest._stalls.append((50.0, 0.3))
+        assert not conftest._process_stalled(100.0, 0.3)
+        # A short probe delay inside a long callback is not enough.
+        conftest._stalls.append((99.9, 0.12))
+        assert not conftest._process_stalled(100.0, 0.5)
+    finally:
+        conftest._stalls.clear()
+        conftest._stalls.extend(saved)
