@@ -136,6 +136,15 @@ async def test_with_the_shipped_model_cnn_results_are_published() -> None:
         await until(lambda: "frame_to_pose" in vision.latencies, what="a frame-to-pose latency")
 
 
+async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -> None:
+    # 10 fps camera, compass at most 4 readings a second: about 4 of every 10 frames.
+    async with _running(sim_config("vision.line_compass_hz=4")) as d:
+        await until(lambda: d.vision.results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results")
+        results, headings = d.vision.results, d.vision.line_headings
+        assert headings >= 0.25 * results, (headings, results)
+        assert headings <= 0.5 * results + 1, (headings, results)
+
+
 async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path) -> None:
     """`robotd sim`'s arrangement: the world, MCU and renderer in another process."""
     from robotd.daemon.simproc import SimRobotProcess
