@@ -115,6 +115,7 @@ class VisionTask:
         self._prev_image: np.ndarray | None = None
         self.frozen_run = 0  # consecutive frames identical to the one before
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
+        self.compass_runs = 0  # frames given to the line compass (vision.line_compass_hz)
         self.line_headings = 0  # line-compass headings the EKF accepted
         self.compass: LineCompass | None = None
         if cfg.vision.line_compass:
@@ -210,6 +211,7 @@ class VisionTask:
         compass = None
         if self.compass is not None and frame.t_ns >= self._next_compass_ns:
             compass = self.compass
+            self.compass_runs += 1
             self._next_compass_ns = frame.t_ns + round(1e9 / self.cfg.vision.line_compass_hz)
         result, infer_cpu_s, reading = await loop.run_in_executor(
             self._executor, _infer_and_compass, self.localizer, compass, frame.image, theta_f

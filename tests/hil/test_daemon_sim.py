@@ -140,9 +140,10 @@ async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -
     # 10 fps camera, compass at most 4 readings a second: about 4 of every 10 frames.
     async with _running(sim_config("vision.line_compass_hz=4")) as d:
         await until(lambda: d.vision.results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results")
-        results, headings = d.vision.results, d.vision.line_headings
-        assert headings >= 0.25 * results, (headings, results)
-        assert headings <= 0.5 * results + 1, (headings, results)
+        results, runs, headings = d.vision.results, d.vision.compass_runs, d.vision.line_headings
+        assert 0.25 * results <= runs <= 0.5 * results + 1, (runs, results)
+        # the EKF takes headings from it (it may refuse some: gate, calibration)
+        assert 1 <= headings <= runs, (headings, runs)
 
 
 async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path) -> None:
