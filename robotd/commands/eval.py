@@ -39,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="σ of the Gaussian error added to the true heading given to the model",
     )
+    parser.add_argument(
+        "--contact-p",
+        type=float,
+        default=0.0,
+        help="fraction of scenes with another robot touching ours (1: only such scenes)",
+    )
     parser.add_argument("--heatmap", metavar="PNG", help="write per-cell accuracy as a heat map")
     parser.add_argument("--threads", type=int, help="onnxruntime threads (default: config)")
 
@@ -54,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.sim < 1:
         raise ConfigError(f"--sim {args.sim}: need at least one frame")
+    if not 0.0 <= args.contact_p <= 1.0:
+        raise ConfigError(f"--contact-p {args.contact_p}: a fraction of scenes, 0..1")
     if args.threads:
         cfg = replace(cfg, vision=replace(cfg.vision, intra_op_threads=args.threads))
     loc = CnnLocalizer.from_config(cfg, model_path=args.model, adopt_model=True)
@@ -74,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         args.sim,
         args.seed,
         heading_noise_deg=args.heading_noise_deg,
+        contact_p=args.contact_p,
         progress=lambda i, n: print(f"... {i}/{n} frames", file=sys.stderr, flush=True),
     )
     s = report.summary()

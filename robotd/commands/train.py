@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--frames", type=int, default=30000, help="frames to render (90/10 split)")
     g.add_argument("--cache-dir", default=DEFAULT_CACHE, help="where rendered chunks live")
     g.add_argument("--workers", type=int, default=2, help="rendering processes")
+    g.add_argument(
+        "--contact-p",
+        type=float,
+        default=0.0,
+        help="fraction of scenes with another robot touching ours (0.5-0.7 m, centres)",
+    )
     m = parser.add_argument_group("model")
     m.add_argument("--input-px", type=int, default=96, help="CNN input side (paper: 360)")
     m.add_argument("--encoding", choices=ENCODINGS, default="linemark")
@@ -88,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.frames < 20:
         raise ConfigError(f"--frames {args.frames}: need at least 20 frames (10 % validate)")
+    if not 0.0 <= args.contact_p <= 1.0:
+        raise ConfigError(f"--contact-p {args.contact_p}: a fraction of scenes, 0..1")
     w, length = args.line_mark or (cfg.vision.line_mark_width_px, cfg.vision.line_mark_length_px)
     settings = TrainSettings(
         input_px=args.input_px,
@@ -119,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         out_px=(args.input_px,),
         workers=args.workers,
         log=log,
+        contact_p=args.contact_p,
     )[args.input_px]
     data_s = time.monotonic() - t0
     if args.ablation:
@@ -128,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print_json_line(summary)
         return 0
-    work = Path(args.work_dir or Path(args.cache_dir) / "runs" / _tag(settings, args.data_seed))
+    tag = _tag(settings, args.data_seed, args.contact_p)
+    work = Path(args.work_dir or Path(args.cache_dir) / "runs" / tag)
     summary = train_and_export(cfg, data, settings, work, Path(args.out), args.resume, log)
     summary["data_s"] = round(data_s, 1)
     print_table(
@@ -150,8 +160,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _tag(settings: Any, data_seed: int) -> str:
-    return f"{settings.encoding_spec.tag}_{settings.input_px}px_d{data_seed}_s{settings.seed}"
+def _tag(settings: Any, data_seed: int, contact_p: float = 0.0) -> str:
+    contact = f"_c{contact_p:g}" if contact_p else ""
+    return (
+        f"{settings.encoding_spec.tag}_{settings.input_px}px_d{data_seed}{contact}_s{settings.seed}"
+    )
 
 
 def train_and_export(

@@ -8,7 +8,11 @@ ablation variant and the heading can be jittered like a real gyro's.
 Scenes: robot position uniform over the 108-cell grid, heading uniform, 0..``max_robots``
 other robots (occluders) placed uniformly on the grid at least ``ROBOT_CLEARANCE_M`` from
 ours, a ball on the field with probability ``BALL_P``; the renderer adds its own noise,
-lighting and surroundings (``randomize=True``). Everything is drawn from
+lighting and surroundings (``randomize=True``). With ``contact_p`` > 0, that fraction of
+scenes has one of the other robots touching ours (centre ``CONTACT_RANGE_M`` away, any
+bearing): in a match robots push and pin each other at 0.5 m, which uniform placement
+hardly shows (the 0.55-0.7 m ring is 1 % of the field per robot). ``contact_p`` 0 draws
+nothing extra, so the sets of earlier models are rendered exactly as before. Everything is drawn from
 ``numpy.random.default_rng(seed)``, so a seed names a data set exactly.
 
 torch-free: `robotd eval` uses this module at run time.
@@ -33,6 +37,7 @@ from robotd.vision.preprocess import Preprocessor
 
 ROBOT_RADIUS_M: Final = 0.25  # other robots, as occluders (MSL/KRSBI size class)
 ROBOT_CLEARANCE_M: Final = 0.55  # their centre at least this far from ours (two bodies)
+CONTACT_RANGE_M: Final = (0.5, 0.7)  # a touching robot's centre distance (two radii, a gap)
 BALL_P: Final = 0.5
 
 
@@ -63,14 +68,21 @@ class Scene:
     ball: tuple[float, float] | None
 
 
-def sample_scenes(rng: np.random.Generator, n: int, grid: Grid, max_robots: int) -> Iterator[Scene]:
+def sample_scenes(
+    rng: np.random.Generator, n: int, grid: Grid, max_robots: int, *, contact_p: float = 0.0
+) -> Iterator[Scene]:
     """``n`` random scenes on ``grid`` (see the module docstring)."""
+    if not 0.0 <= contact_p <= 1.0:
+        raise ValueError(f"contact_p {contact_p}: a probability, 0..1")
     for _ in range(n):
         x = float(rng.uniform(0.0, grid.width_m))
         y = float(rng.uniform(0.0, grid.height_m))
         theta = float(rng.uniform(-math.pi, math.pi))
         obstacles: list[tuple[float, float, float]] = []
         k = int(rng.integers(0, max_robots + 1)) if max_robots > 0 else 0
+        if contact_p > 0.0 and max_robots > 0 and rng.random() < contact_p:
+            obstacles.append(_touching_robot(rng, x, y, grid))
+            k = max(k, 1)
         while len(obstacles) < k:
             ox, oy = rng.uniform(0.0, grid.width_m), rng.uniform(0.0, grid.height_m)
             if math.hypot(ox - x, oy - y) >= ROBOT_CLEARANCE_M:
@@ -79,6 +91,18 @@ def sample_scenes(rng: np.random.Generator, n: int, grid: Grid, max_robots: int)
         if rng.random() < BALL_P:
             ball = (float(rng.uniform(0.0, grid.width_m)), float(rng.uniform(0.0, grid.height_m)))
         yield Scene(x, y, theta, tuple(obstacles), ball)
+
+
+def _touching_robot(
+    rng: np.random.Generator, x: float, y: float, grid: Grid
+) -> tuple[float, float, float]:
+    """Another robot whose body touches (or nearly) ours at (x, y), its centre on the grid."""
+    d = float(rng.uniform(*CONTACT_RANGE_M))
+    while True:  # at a corner a quarter of the bearings stay on the grid
+        a = float(rng.uniform(-math.pi, math.pi))
+        ox, oy = x + d * math.cos(a), y + d * math.sin(a)
+        if 0.0 <= ox <= grid.width_m and 0.0 <= oy <= grid.height_m:
+            return (ox, oy, ROBOT_RADIUS_M)
 
 
 @dataclass
@@ -182,6 +206,7 @@ def render_frames(
     render: RenderFn | None = None,
     rng: np.random.Generator | None = None,
     progress: Callable[[int, int], None] | None = None,
+    contact_p: float = 0.0,
 ) -> dict[int, FrameSet]:
     """Render ``n`` scenes and pre-process each to every size in ``out_px``.
 
@@ -197,7 +222,8 @@ def render_frames(
     xs, ys, ts = np.empty(n), np.empty(n), np.empty(n)
     frac = np.empty(n)
     t0 = time.monotonic()
-    for i, sc in enumerate(sample_scenes(rng, n, grid, cfg.sim.opponents)):
+    scenes = sample_scenes(rng, n, grid, cfg.sim.opponents, contact_p=contact_p)
+    for i, sc in enumerate(scenes):
         frame = render(sc.x, sc.y, sc.theta, obstacles=sc.obstacles, ball=sc.ball, rng=rng)
         out = pre.run(frame)
         for s, arr in images.items():
@@ -216,6 +242,7 @@ def render_frames(
         "n": int(n),
         "ip_px": int(cfg.vision.ip_px),
         "max_robots": int(cfg.sim.opponents),
+        "contact_p": float(contact_p),
         "render_s": round(time.monotonic() - t0, 1),
     }
     cells = grid.cells_of(xs, ys)
@@ -225,14 +252,15 @@ def render_frames(
     }
 
 
-def _render_chunk(job: tuple[Config, int, int, int, tuple[int, ...], str]) -> str:
-    cfg, seed, chunk, n, sizes, directory = job
+def _render_chunk(job: tuple[Config, int, int, int, tuple[int, ...], str, float]) -> str:
+    cfg, seed, chunk, n, sizes, directory, contact_p = job
     sets = render_frames(
         cfg,
         n,
         chunk_seed(seed, chunk),
         out_px=sizes,
         rng=np.random.default_rng([seed, chunk]),
+        contact_p=contact_p,
     )
     for s, fs in sets.items():
         fs.info.update({"data_seed": seed, "chunk": chunk})
@@ -250,14 +278,17 @@ def build_dataset(
     chunk_size: int = 2500,
     workers: int = 1,
     log: Callable[[str], None] = print,
+    contact_p: float = 0.0,
 ) -> dict[int, FrameSet]:
     """Data set ``seed`` of ``n`` frames, rendered in chunks into ``cache_dir`` and reused.
 
     Chunk k holds scenes from ``default_rng([seed, k])`` rendered by a renderer seeded
     :func:`chunk_seed` (seed, k). Chunks already on disk are loaded, so an interrupted
-    generation resumes; ``workers`` > 1 renders chunks in parallel processes.
+    generation resumes; ``workers`` > 1 renders chunks in parallel processes. A set with
+    touching robots (``contact_p`` > 0) is other data and lives in its own directory.
     """
-    directory = Path(cache_dir) / f"seed{seed}"
+    name = f"seed{seed}" if contact_p == 0.0 else f"seed{seed}_contact{contact_p:g}"
+    directory = Path(cache_dir) / name
     directory.mkdir(parents=True, exist_ok=True)
     n_chunks = math.ceil(n / chunk_size)
     sizes = [min(chunk_size, n - k * chunk_size) for k in range(n_chunks)]
@@ -275,7 +306,7 @@ def build_dataset(
         return True
 
     todo = [
-        (cfg, seed, k, sizes[k], tuple(out_px), str(directory))
+        (cfg, seed, k, sizes[k], tuple(out_px), str(directory), float(contact_p))
         for k in range(n_chunks)
         if not have(k)
     ]
@@ -302,6 +333,7 @@ def build_dataset(
         fs.info = {"data_seed": seed, "n": len(fs), "chunks": n_chunks, "out_px": s,
                    "generator": parts[0].info.get("generator"), "ip_px": parts[0].info.get("ip_px"),
                    "max_robots": parts[0].info.get("max_robots"),
+                   "contact_p": float(contact_p),
                    "render_s": round(sum(p.info.get("render_s", 0.0) for p in parts), 1)}  # fmt: skip
         out[s] = fs
     return out

@@ -142,8 +142,13 @@ def evaluate_model(
     heading_noise_deg: float = 0.0,
     render: RenderFn | None = None,
     progress: Callable[[int, int], None] | None = None,
+    contact_p: float = 0.0,
 ) -> EvalReport:
-    """Render ``n`` scenes from ``seed`` and run them through ``localizer``."""
+    """Render ``n`` scenes from ``seed`` and run them through ``localizer``.
+
+    ``contact_p``: the fraction of scenes with another robot touching ours
+    (:func:`robotd.training.data.sample_scenes`).
+    """
     grid = localizer.meta.grid
     rng = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 1])
@@ -165,7 +170,8 @@ def evaluate_model(
         done += k
         prepared = []
 
-    for i, sc in enumerate(sample_scenes(rng, n, grid, cfg.sim.opponents)):
+    scenes = sample_scenes(rng, n, grid, cfg.sim.opponents, contact_p=contact_p)
+    for i, sc in enumerate(scenes):
         frame = render(sc.x, sc.y, sc.theta, obstacles=sc.obstacles, ball=sc.ball, rng=rng)
         measured = sc.theta + math.radians(heading_noise_deg) * float(noise_rng.normal())
         thetas[i], truth[i] = measured, (sc.x, sc.y)
@@ -185,6 +191,7 @@ def evaluate_model(
         {
             "seed": int(seed),
             "heading_noise_deg": float(heading_noise_deg),
+            "contact_p": float(contact_p),
             "encoding": localizer.encoding.tag,
             "input_px": localizer.meta.input_px,
         }

@@ -52,6 +52,35 @@ def test_scenes_cover_the_grid_and_keep_robots_apart() -> None:
     assert again == scenes[:5]  # a seed names a data set
 
 
+def nearest_robot_m(scene) -> float:
+    return min(
+        (math.hypot(ox - scene.x, oy - scene.y) for ox, oy, _ in scene.obstacles), default=math.inf
+    )
+
+
+def test_contact_scenes_put_a_touching_robot_on_the_grid() -> None:
+    rng = np.random.default_rng(4)
+    scenes = list(sample_scenes(rng, 600, G, max_robots=3, contact_p=0.3))
+    touching = [s for s in scenes if nearest_robot_m(s) <= 0.7]
+    assert 0.22 < len(touching) / len(scenes) < 0.4  # 0.3, and a few placed there by chance
+    for s in touching:
+        assert nearest_robot_m(s) >= 0.5
+        assert sum(math.hypot(ox - s.x, oy - s.y) < 0.55 for ox, oy, _ in s.obstacles) <= 1
+    for s in scenes:
+        for ox, oy, r in s.obstacles:
+            assert 0 <= ox <= G.width_m and 0 <= oy <= G.height_m and r == 0.25
+    # every scene a contact scene, even at the grid's corners
+    corner = list(sample_scenes(np.random.default_rng(5), 200, G, max_robots=1, contact_p=1.0))
+    assert all(0.5 <= nearest_robot_m(s) <= 0.7 for s in corner)
+
+
+def test_contact_p_zero_renders_the_earlier_sets_exactly() -> None:
+    before = list(sample_scenes(np.random.default_rng(9), 50, G, max_robots=3))
+    assert list(sample_scenes(np.random.default_rng(9), 50, G, 3, contact_p=0.0)) == before
+    with pytest.raises(ValueError, match="contact_p"):
+        next(sample_scenes(np.random.default_rng(9), 1, G, 3, contact_p=1.5))
+
+
 def test_render_frames_labels_and_sizes() -> None:
     fake = FakeRender()
     sets = render_frames(Config(), 12, 3, out_px=(64, 96), render=fake)
@@ -76,6 +105,11 @@ def test_chunk_cache_is_reused_and_prefix_stable(tmp_path: Path, monkeypatch) ->
     a[64].save(path)
     back = FrameSet.load(path)
     assert np.array_equal(back.images, a[64].images) and back.info == a[64].info
+    c = build_dataset(
+        Config(), 20, 7, tmp_path, out_px=(64,), chunk_size=20, log=lambda m: None, contact_p=0.5
+    )
+    assert len(fake.calls) == 50  # other data: its own directory, rendered anew
+    assert (tmp_path / "seed7_contact0.5").is_dir() and c[64].info["contact_p"] == 0.5
 
 
 def one_hot(cells: np.ndarray) -> np.ndarray:
