@@ -54,6 +54,8 @@ CONTROL_EVERY = 2  # control at 100 Hz (DESIGN.md, const.CONTROL_RATE_HZ)
 TRACE_EVERY = 2  # errors sampled at 100 Hz
 VISION_LATENCY_S = 0.08  # capture -> CNN answer on the robot's NUC: ~12 fixes per second
 CALIBRATION_MARGIN_S = 0.3  # still time beyond imu.bias_calibration_s before kick-off
+KICKOFF_CLEARANCE_M = 0.2  # the referee puts the robot down this far (rim to rim) from others
+KICKOFF_MAX_WAIT_S = 10.0  # ...waiting for a robot on the spot to drive off, at most this long
 TRACK_GAIN_1_S = 2.0  # reference tracking: field velocity per metre of error
 TRACK_HEADING_GAIN_1_S = 3.0
 AVOID_RANGE_M = 0.8  # clearance (m, rim to rim) at which the driver starts to steer away
@@ -246,7 +248,17 @@ class _MatchRig:
         if not self.gyro.calibrated:
             raise RuntimeError("gyro calibration did not finish while the robot stood still")
         # A robot shoved off its spot while it stood is put back for the kick-off (the
-        # referee's placement): set_pose below must tell the truth.
+        # referee's placement): set_pose below must tell the truth. The referee never puts
+        # it down inside or against another robot (the world would resolve that overlap as
+        # a jump of centimetres in one step, a push no robot can make): while another
+        # robot is on the spot, ours stands and the kick-off waits.
+        for _ in range(math.ceil(KICKOFF_MAX_WAIT_S / PHYSICS_DT_S)):
+            if self._spot_clear(start[0], start[1]):
+                break
+            self.mcu.handle(
+                m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
+            )
+            self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
         self.world.kidnap(*start)
         t_start = self.t_start_ns = self.clock.now_ns()
         self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
@@ -277,6 +289,14 @@ class _MatchRig:
         return self.trace
 
     # --- pieces ----------------------------------------------------------------------
+
+    def _spot_clear(self, x: float, y: float) -> bool:
+        """No other robot within KICKOFF_CLEARANCE_M (rim to rim) of our body at (x, y)."""
+        r = self.cfg.sim.robot_radius_m
+        return all(
+            math.hypot(ox - x, oy - y) - orad - r >= KICKOFF_CLEARANCE_M
+            for ox, oy, orad in getattr(self.world, "obstacles", ())
+        )
 
     def _control(self, t_ns: int, t_match: float) -> None:
         from firmware_iface import messages as m

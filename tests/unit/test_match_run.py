@@ -51,3 +51,41 @@ def test_bad_duration_and_missing_model_raise() -> None:
     cfg = dataclasses.replace(CFG, vision=dataclasses.replace(CFG.vision, model="models/none.onnx"))
     with pytest.raises(ModelError, match="not found"):
         run_match(cfg, 1.0, seed=1)
+
+
+class _ParkedThenGone:
+    """An opponent's trajectory: standing on (x, y) until ``leave_s``, then far away."""
+
+    def __init__(self, x: float, y: float, leave_s: float) -> None:
+        self.x, self.y, self.leave_s = x, y, leave_s
+
+    def pose_at(self, t_s: float) -> tuple[float, float, float]:
+        return (self.x, self.y, 0.0) if t_s < self.leave_s else (-50.0, -50.0, 0.0)
+
+    def velocity_at(self, t_s: float) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0)
+
+
+def test_kick_off_waits_until_no_robot_stands_on_the_spot() -> None:
+    """The referee never puts our robot down inside another (seed 10207 had 5.5 cm overlap)."""
+    from robotd.sim.match import _MatchRig
+    from robotd.sim.world import Opponent
+
+    rig = _MatchRig(CFG, 0.05, seed=7)
+    x, y, _ = rig.ref.pose_at(0.0)
+    leave_s = 2.5  # after the gyro calibration's still window
+    rig.world.opponents = [Opponent(_ParkedThenGone(x + 0.3, y, leave_s), 0.25)]
+    seen: list[tuple[float, list[tuple[float, float, float]], int]] = []
+    set_pose = rig.ekf.set_pose
+
+    def spy(t_ns: int, *pose: float) -> None:
+        seen.append((rig.world.t_s, rig.world.obstacles, rig.world.contacts))
+        set_pose(t_ns, *pose)
+
+    rig.ekf.set_pose = spy  # type: ignore[method-assign]
+    rig.run()
+    ((t_kick, others, contacts),) = seen
+    assert t_kick >= leave_s  # it waited for the other robot to drive off
+    assert all(math.hypot(ox - x, oy - y) > 1.0 for ox, oy, _ in others)
+    assert contacts >= 1  # it had shoved ours off the spot while the gyro calibrated
+    assert rig.world.contacts == contacts  # no overlap resolved by a jump at kick-off
