@@ -24,7 +24,8 @@ What runs, in simulated time and as fast as the CPU allows (no threads, no socke
   (heading kept: the gyro is carried with it).
 
 The robot first stands still for the gyro calibration, is then placed on its start spot
-(``set_pose``, as at kick-off) and the match clock starts. Metrics: see
+(``set_pose``, as at kick-off; never inside or against another robot: the kick-off waits
+until the spot is ``KICKOFF_CLEARANCE_M`` clear) and the match clock starts. Metrics: see
 :mod:`robotd.sim.match_report`.
 """
 
