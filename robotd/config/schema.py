@@ -281,8 +281,11 @@ class FusionSection:
     push_min_offset_m: float = opt(
         0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)"
     )
+    # 1 since the CNN trained with robots in contact (session 6): 2 had made a robot kidnapped
+    # while slipping (put down with its wheels turning) wait ~1 s more, long enough to drive
+    # into the carpet's edge where every fix is wrong (seed 10305: 15 s to recover).
     kidnap_slip_factor: int = opt(
-        2, min=1, max=5, doc="in contact (slipping), a re-initialisation needs this x the fixes"
+        1, min=1, max=5, doc="in contact (slipping), a re-initialisation needs this x the fixes"
     )
     kidnap_sigma_m: float = opt(0.4, min=0.01, doc="position std right after re-initialising")
     accel_input: bool = opt(True, doc="use the accelerometer: velocity input, bump and slip cue")

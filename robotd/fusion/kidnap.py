@@ -29,7 +29,9 @@ put down at the mirror of its estimate is found once it moves.
 While the robot is in contact with another one (``slipping``) the evidence needed is
 ``slip_factor`` times as much: the robot that shoves ours hides a large part of the
 omni image, and the CNN can then name the same wrong cell for half a second — consistent,
-but not a kidnapping. A real one is still found, ``slip_factor`` times later.
+but not a kidnapping. A real one is still found, ``slip_factor`` times later. The
+filter's default is 1 since the CNN was trained with robots in contact, which made such
+streaks rare (robotd/config/schema.py ``kidnap_slip_factor``, models/README.md).
 
 Scattered outliers fail the spread test; a kidnapping passes both after about
 ``min_rejects`` fixes (0.5 s at 12 Hz with the defaults). The answer is the median
