@@ -208,7 +208,11 @@ async def _client_flood(rig: DaemonRig, rng: random.Random) -> int:
 
 async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
     rng = random.Random(SEED)
-    async with running_daemon(tmp_path, None) as rig:
+    # No other robot on the field: one that drives into ours while it stands moves it (and
+    # its estimate, which follows the push), and "the fuzz moved nothing" could not be told
+    # from that (a clean-clone run saw the estimate 0.125 m off with every wheel command
+    # zero; the one opponent is the likely cause, three runs alone passed).
+    async with running_daemon(tmp_path, None, "sim.opponents=0") as rig:
         d = rig.daemon
         await until(lambda: rig.health()["state"] == "ok", 20.0, "a healthy daemon")
         pose0 = d.ekf.estimate()
