@@ -67,3 +67,19 @@ def test_eval_refuses_only_a_training_renderer_seed(tiny_model: tuple[Path, Path
     assert "renderer seed of the model's training data" in capsys.readouterr().err
     # The data seed itself names other streams (default_rng(3) vs default_rng([3, k])).
     assert main(["eval", "--model", str(out), "--sim", "4", "--seed", "3"]) == 0
+
+
+def test_contact_scenes_in_eval_and_a_bad_fraction(tiny_model: tuple[Path, Path], capsys) -> None:
+    out, root = tiny_model
+    rc = main(
+        ["eval", "--model", str(out), "--sim", "6", "--seed", "12", "--contact-p", "1", "--json"]
+    )
+    assert rc == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["contact_p"] == 1.0
+    bad = [
+        ["eval", "--model", str(out), "--sim", "4", "--contact-p", "1.5"],
+        ["train", "--frames", "40", "--cache-dir", str(root / "c"), "--contact-p", "1.5"],
+    ]
+    for cmd in bad:
+        assert main(cmd) == 78
+        assert "--contact-p 1.5: a fraction of scenes, 0..1" in capsys.readouterr().err
