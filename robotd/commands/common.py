@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from robotd.config import Config, load_config
+from robotd.errors import ConfigError
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,3 +66,10 @@ def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
         if n == 0:
             print("  ".join("-" * w for w in widths))
+
+
+def check_contact_p(value: float) -> float:
+    """``--contact-p`` of `robotd train` / `robotd eval`: a fraction of scenes, else ConfigError."""
+    if not 0.0 <= value <= 1.0:
+        raise ConfigError(f"--contact-p {value}: a fraction of scenes, 0..1")
+    return value

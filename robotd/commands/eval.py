@@ -19,6 +19,7 @@ import sys
 from robotd.commands.common import (
     add_config_arguments,
     add_json_argument,
+    check_contact_p,
     config_from_args,
     print_json_line,
     print_table,
@@ -60,8 +61,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.sim < 1:
         raise ConfigError(f"--sim {args.sim}: need at least one frame")
-    if not 0.0 <= args.contact_p <= 1.0:
-        raise ConfigError(f"--contact-p {args.contact_p}: a fraction of scenes, 0..1")
+    check_contact_p(args.contact_p)
     if args.threads:
         cfg = replace(cfg, vision=replace(cfg.vision, intra_op_threads=args.threads))
     loc = CnnLocalizer.from_config(cfg, model_path=args.model, adopt_model=True)

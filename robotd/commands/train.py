@@ -23,6 +23,7 @@ from typing import Any
 from robotd.commands.common import (
     add_config_arguments,
     add_json_argument,
+    check_contact_p,
     config_from_args,
     print_json_line,
     print_table,
@@ -94,8 +95,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.frames < 20:
         raise ConfigError(f"--frames {args.frames}: need at least 20 frames (10 % validate)")
-    if not 0.0 <= args.contact_p <= 1.0:
-        raise ConfigError(f"--contact-p {args.contact_p}: a fraction of scenes, 0..1")
+    check_contact_p(args.contact_p)
     w, length = args.line_mark or (cfg.vision.line_mark_width_px, cfg.vision.line_mark_length_px)
     settings = TrainSettings(
         input_px=args.input_px,

@@ -332,8 +332,7 @@ class PoseEkf(VisionFixes):
                 self.stats.odo_skipped += 1
             return False
         if verdict == RESUME and self._slip.timed_out:  # the wheels take over again
-            for i, yi in ((m.U, y[0]), (m.V, y[1])):
-                kf.P[i, i] = max(kf.P[i, i], yi * yi)
+            self._widen_velocity_to(y)
         return True
 
     def _apply_gyro(self, ev: Event, first: bool) -> bool:

@@ -349,6 +349,13 @@ class EkfEngine:
         kf.P = i_kh @ kf.P @ i_kh.T + k @ r @ k.T
         kf.K, kf.S, kf.y = k, s, y
 
+    def _widen_velocity_to(self, miss: FloatArray) -> None:
+        """Let the wheels take the velocity over at once: its variance per robot axis at
+        least the square of their miss ``miss`` (u, v, m/s) — a slip episode ended."""
+        p = self._kf.P
+        for i, yi in ((m.U, miss[0]), (m.V, miss[1])):
+            p[i, i] = max(p[i, i], yi * yi)
+
     def _apply(self, ev: Event, *, first: bool) -> None:
         self._predict(ev.t_ns, self._gyro_segment_rate(ev))
         handler = getattr(self, "_apply_" + ev.kind)

@@ -126,8 +126,7 @@ class VisionFixes(PoseResets):
         vouch.follow(self._slip.since_ns)
         if vouch.vouched:
             self._slip.end(t_ns)
-            for i, yi in ((m.U, miss[0]), (m.V, miss[1])):
-                kf.P[i, i] = max(kf.P[i, i], yi * yi)
+            self._widen_velocity_to(miss)
             return True
         th = float(kf.x[m.TH])
         s, c = math.sin(th), math.cos(th)

@@ -34,7 +34,7 @@ State = tuple[int | None, tuple[Entry, ...], tuple[float, float], tuple[float, f
 
 @dataclass(frozen=True)
 class VouchParams:
-    """When fixes vouch for the wheels (``[fusion] vouch_*``)."""
+    """When fixes vouch for the wheels (``fusion.slip_vouch_m_s`` sets ``agree_m_s``)."""
 
     min_fixes: int = 12  # accepted fixes in the window, at least
     window_s: float = 1.2  # the window the drift is fitted over

@@ -228,8 +228,6 @@ class _MatchRig:
         return mean_body_accel(self.motion_log, t_ns, self.gyro_period_ns)
 
     def run(self) -> MatchTrace:
-        from firmware_iface import messages as m
-
         # Stand still for the gyro calibration, then kick-off at the reference start.
         start = self.ref.pose_at(0.0)
         self.world.kidnap(*start)
@@ -242,10 +240,7 @@ class _MatchRig:
         for k in range(n_max):
             if k >= n_cal and self.gyro.calibrated:
                 break
-            self.mcu.handle(
-                m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
-            )
-            self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
+            self._stand_one_step()
         if not self.gyro.calibrated:
             raise RuntimeError("gyro calibration did not finish while the robot stood still")
         # A robot shoved off its spot while it stood is put back for the kick-off (the
@@ -256,10 +251,7 @@ class _MatchRig:
         for _ in range(math.ceil(KICKOFF_MAX_WAIT_S / PHYSICS_DT_S)):
             if self._spot_clear(start[0], start[1]):
                 break
-            self.mcu.handle(
-                m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
-            )
-            self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
+            self._stand_one_step()
         self.world.kidnap(*start)
         t_start = self.t_start_ns = self.clock.now_ns()
         self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
@@ -290,6 +282,15 @@ class _MatchRig:
         return self.trace
 
     # --- pieces ----------------------------------------------------------------------
+
+    def _stand_one_step(self) -> None:
+        """One physics step with the wheels commanded to stand (before the kick-off)."""
+        from firmware_iface import messages as m
+
+        self.mcu.handle(
+            m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
+        )
+        self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
 
     def _spot_clear(self, x: float, y: float) -> bool:
         """No other robot within KICKOFF_CLEARANCE_M (rim to rim) of our body at (x, y)."""

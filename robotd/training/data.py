@@ -12,8 +12,8 @@ lighting and surroundings (``randomize=True``). With ``contact_p`` > 0, that fra
 scenes has one of the other robots touching ours (centre ``CONTACT_RANGE_M`` away, any
 bearing): in a match robots push and pin each other at 0.5 m, which uniform placement
 hardly shows (the 0.55-0.7 m ring is 1 % of the field per robot). ``contact_p`` 0 draws
-nothing extra, so the sets of earlier models are rendered exactly as before. Everything is drawn from
-``numpy.random.default_rng(seed)``, so a seed names a data set exactly.
+nothing extra, so the sets of earlier models are rendered exactly as before. Everything
+is drawn from ``numpy.random.default_rng(seed)``, so a seed names a data set exactly.
 
 torch-free: `robotd eval` uses this module at run time.
 """
