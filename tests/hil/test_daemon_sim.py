@@ -175,9 +175,17 @@ async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path
     assert sim.pose == (x, y, th) or sim.pose != (0.0, 0.0, 0.0)  # readable after close
 
 
-async def test_a_lost_camera_holds_the_wheels_and_the_goal_resumes(no_model: Daemon) -> None:
+async def test_a_lost_camera_holds_the_wheels_and_the_goal_resumes(tmp_path: Path) -> None:
     """DESIGN.md 7: a failed task stops the motors; the command survives and resumes."""
-    d = no_model
+    # No other robot on the field (as in the markers test): with odometry alone, one that
+    # shoves ours moves the truth away from the goal the estimate reaches (a clean-clone
+    # run ended 0.26 m short; alone the test passed 4 of 4).
+    cfg = sim_config(f"vision.model={tmp_path / 'absent.onnx'}", "sim.opponents=0")
+    async with _running(cfg) as d:
+        await _lose_the_camera_and_resume(d)
+
+
+async def _lose_the_camera_and_resume(d: Daemon) -> None:
     assert d.sim is not None
     await until(lambda: d.imu.samples > 20 and d.health.component("camera").state == "ok",
                 what="gyro and camera")  # fmt: skip
