@@ -68,6 +68,15 @@ def now_estimate(d: Daemon):
     return d.ekf.estimate(max(time.monotonic_ns(), d.ekf.t_ns or 0))
 
 
+def lagged_truth_error(d: Daemon) -> tuple[float, float]:
+    """(position error m, age s) of the filter predicted to now against the world at that
+    same instant; the age is how far the filter's newest applied sample lies behind."""
+    assert isinstance(d.sim, SimRobot)
+    est = now_estimate(d)
+    wx, wy, _ = d.sim.pose_at(est.t_ns)
+    return math.hypot(est.x - wx, est.y - wy), (est.t_ns - (d.ekf.t_ns or est.t_ns)) / 1e9
+
+
 def truth_error(d: Daemon) -> tuple[float, float]:
     """(position error m, heading error deg) of the filter now against the world now."""
     assert d.sim is not None
@@ -130,12 +139,12 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             reply = await request(cmd_ep, {"cmd": "goto", "x": goal[0], "y": goal[1],
                                            "theta": goal[2]}, context=d._ctx)  # fmt: skip
             assert reply["ok"], reply
-            errors: list[float] = []
+            lagged: list[tuple[float, float]] = []  # (error m, age s)
             loop = asyncio.get_running_loop()
             deadline = loop.time() + WAIT_S
             while d.motion.goals_reached < 1:
                 assert loop.time() < deadline, "goal not reached"
-                errors.append(truth_error(d)[0])
+                lagged.append(lagged_truth_error(d))
                 await asyncio.sleep(0.05)
             tx, ty, _ = d.sim.pose
             assert math.hypot(tx - goal[0], ty - goal[1]) < 0.05
@@ -143,9 +152,12 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             assert len(spy.errors) >= 3
             assert max(e for e, _ in spy.errors) < 0.02, spy.errors
             assert max(h for _, h in spy.errors) < 0.5, spy.errors
-            # now against now, sampled at 20 Hz: includes the odometry feed's reorder wait
-            # (25-150 ms) predicted through at up to 2 m/s and 3 m/s^2
-            assert max(errors) < 0.08, max(errors)
+            # now against now, sampled at 20 Hz: the filter predicted through the time its
+            # slowest sensor stream lags (the feed's watermark: ~10-40 ms, up to ~100 ms with
+            # the machine loaded), at up to 2 m/s and 3 m/s^2
+            assert len(lagged) >= 10
+            assert max(e for e, _ in lagged) < 0.05, lagged
+            assert sorted(e for e, _ in lagged)[len(lagged) // 2] < 0.02, lagged
             # the published pose says where it came from
             sources = set()
             for _ in range(200):
