@@ -259,6 +259,9 @@ class FusionSection:
     vision_off_grid_m: float = opt(
         0.15, min=0.0, doc="no CNN fixes while the robot is this far outside the cell grid"
     )
+    vision_open_edges: bool = opt(
+        True, doc="at the grid's edge a CNN fix says nothing about how far out: one axis only"
+    )
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(
         0.75, min=0.0, doc="travel over which CNN errors decorrelate"

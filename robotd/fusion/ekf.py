@@ -49,6 +49,7 @@ from robotd.fusion.engine import (
 from robotd.fusion.history import Event
 from robotd.fusion.slip import RESUME, SKIP
 from robotd.fusion.types import FloatArray, PoseEstimate
+from robotd.fusion.vision import open_at_grid_edge
 from robotd.fusion.vision_fix import VisionFixes
 from robotd.kinematics import OmniDrive
 
@@ -179,6 +180,11 @@ class PoseEkf(VisionFixes):
             self.stats.count(source, False)
             self.stats.off_grid += 1
             return False
+        if e is not None and self.params.vision_open_edges:
+            edged = open_at_grid_edge(fix, g, (e.x, e.y))
+            if edged is not fix:
+                self.stats.edge_opened += 1
+                fix = edged
         return self.update_position(t_ns, fix.xy, fix.cov, source)
 
     def update_heading_mod(

@@ -55,6 +55,7 @@ class FusionStats:
     pushes: int = 0  # consistent moderate vision offsets answered by widening P
     unsure: int = 0  # CNN results refused for too little local probability
     off_grid: int = 0  # CNN results refused because the robot is off the cell grid
+    edge_opened: int = 0  # CNN results at the grid's edge fused along one axis only
     still_updates: int = 0  # odometry samples applied as zero-velocity updates (replays too)
     bumps: int = 0  # saturated accelerometer samples (collisions)
     hits: int = 0  # accelerometer samples over bump_accel_m_s2 within range (collisions)
@@ -88,6 +89,7 @@ class FusionStats:
             "pushes": self.pushes,
             "unsure": self.unsure,
             "off_grid": self.off_grid,
+            "edge_opened": self.edge_opened,
             "still_updates": self.still_updates,
             "bumps": self.bumps,
             "slip_events": self.slip_events,

@@ -76,3 +76,35 @@ class CellFixer:
         d = c - xy
         cov = (w[:, None] * d).T @ d + self._cell_var * np.eye(2)
         return CellFix(xy=xy, cov=cov, cell=cell, p_local=mass)
+
+
+# Variance (m²) of a fix along an axis it says nothing about: 10 m std, no pull at all.
+OPEN_AXIS_VAR_M2 = 100.0
+
+
+def open_at_grid_edge(fix: CellFix, grid: Grid, est_xy: tuple[float, float]) -> CellFix:
+    """The fix with the axes it cannot tell opened, when its cell lies on the grid's edge.
+
+    The network names a cell, and the local mode is a mean of cell centres, so a fix never
+    lies nearer the grid's edge than half a cell: a robot in an outer cell, or on the
+    carpet beyond it, reads as that cell's centre or inside it, up to 0.5 m short. So
+    where the arg-max cell is in the outer column (row) and the filter's estimate ``est_xy``
+    (m, frame F, at the capture time) lies further out than the fix, the fix only says
+    "this far out or further", which the estimate already satisfies: along that axis the
+    measurement becomes the estimate itself with OPEN_AXIS_VAR_M2 (no pull, no residual for
+    the gate or the kidnap test), and the other axis is fused as before.
+    """
+    col, row = fix.cell % grid.cols, fix.cell // grid.cols
+    outer = ((col == 0, col == grid.cols - 1), (row == 0, row == grid.rows - 1))
+    xy, cov = fix.xy.copy(), fix.cov.copy()
+    opened = False
+    for axis, (low, high) in enumerate(outer):
+        beyond = est_xy[axis] - xy[axis]
+        if (low and beyond < 0) or (high and beyond > 0):
+            xy[axis] = est_xy[axis]
+            cov[axis, :] = cov[:, axis] = 0.0
+            cov[axis, axis] = OPEN_AXIS_VAR_M2
+            opened = True
+    if not opened:
+        return fix
+    return CellFix(xy=xy, cov=cov, cell=fix.cell, p_local=fix.p_local)

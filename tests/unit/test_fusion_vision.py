@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robotd.config import load_config
 from robotd.config.schema import Config
 from robotd.field import CELL_M, Grid
 from robotd.fusion import PoseEkf
-from robotd.fusion.vision import CellFixer
+from robotd.fusion.vision import OPEN_AXIS_VAR_M2, CellFixer, open_at_grid_edge
 from robotd.vision.estimate import ProbabilityToPosition
 
 GRID = Grid()
@@ -65,3 +66,47 @@ def test_ekf_refuses_unsure_results_and_gates_wrong_cells() -> None:
     assert ekf.stats.rejected["cnn"] == 2
     e = ekf.estimate()
     assert np.hypot(e.x - x, e.y - y) < 0.05
+
+
+def test_a_fix_at_the_grid_edge_says_nothing_about_how_far_out() -> None:
+    fixer = CellFixer()
+    edge = 4 * GRID.cols + GRID.cols - 1  # row 4, the outer column at +x
+    fix = fixer(probs_with({edge: 1.0}))
+    cx, cy = GRID.cell_center(edge)
+    out = open_at_grid_edge(fix, GRID, (cx + 0.3, cy + 0.1))  # the filter: further out
+    assert out.xy[0] == pytest.approx(cx + 0.3) and out.xy[1] == pytest.approx(cy)
+    assert out.cov[0, 0] == OPEN_AXIS_VAR_M2 and out.cov[0, 1] == out.cov[1, 0] == 0.0
+    assert out.cov[1, 1] == pytest.approx(fix.cov[1, 1])
+    assert open_at_grid_edge(fix, GRID, (cx - 0.1, cy)) is fix  # inside it: a normal fix
+    interior = fixer(probs_with({40: 1.0}))
+    assert open_at_grid_edge(interior, GRID, (20.0, 20.0)) is interior
+    corner = fixer(probs_with({0: 1.0}))  # both axes at the origin's corner
+    both = open_at_grid_edge(corner, GRID, (-0.2, -0.1))
+    np.testing.assert_allclose(both.xy, (-0.2, -0.1))
+    np.testing.assert_allclose(both.cov, np.eye(2) * OPEN_AXIS_VAR_M2)
+
+
+def _edge_run(start_x: float, *overrides: str) -> tuple[PoseEkf, float, float]:
+    """A standing robot at ``start_x`` in row 4, 0.2 m off the row's centre, given ten
+    certain fixes of that row's outer +x cell; (filter, x, y) after."""
+    ekf = PoseEkf.from_config(load_config(None, overrides=list(overrides)))
+    edge = 4 * GRID.cols + GRID.cols - 1
+    _cx, cy = GRID.cell_center(edge)
+    ekf.set_pose(0, start_x, cy + 0.2, 0.0)
+    for k in range(1, 11):
+        ekf.update_cnn(k * 100_000_000, probs_with({edge: 1.0}))
+    e = ekf.estimate()
+    return ekf, e.x, e.y - cy
+
+
+def test_ekf_keeps_a_robot_beyond_the_outer_cells_where_it_is() -> None:
+    # 0.25 m beyond the outer cells' centres (the grid ends 0.375 m beyond them)
+    cx = GRID.cell_center(4 * GRID.cols + GRID.cols - 1)[0]
+    ekf, x, dy = _edge_run(cx + 0.25)
+    assert x == pytest.approx(cx + 0.25, abs=0.01)  # not pulled in
+    assert dy < 0.1  # the other axis still corrected
+    assert ekf.stats.edge_opened == 10 and ekf.stats.accepted["cnn"] == 10
+    _ekf, x_old, _dy = _edge_run(cx + 0.25, "fusion.vision_open_edges=false")
+    assert x_old < cx + 0.15  # the old way: dragged towards the cell's centre
+    _ekf, x_in, _dy = _edge_run(cx - 0.25)  # inside the cell's centre: pulled out to it
+    assert x_in > cx - 0.15
