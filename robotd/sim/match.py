@@ -20,8 +20,9 @@ What runs, in simulated time and as fast as the CPU allows (no threads, no socke
   motion (:func:`robotd.sim.trajectories.match_random`) tracked from the *estimate*
   through the velocity limiter, eq. 3-5 and the safety gate
   (:mod:`robotd.control`) — so estimation errors move the real robot, as in a match;
-- one kidnapping: at a seeded time the robot is picked up and put down 2.5-5 m away
-  (heading kept: the gyro is carried with it).
+- one kidnapping: at a seeded time the robot is picked up and put down 2.5-5 m from
+  where it is (heading kept: the gyro is carried with it); the report's ``kidnap_m`` says
+  how far.
 
 The robot first stands still for the gyro calibration, is then placed on its start spot
 (``set_pose``, as at kick-off; never inside or against another robot: the kick-off waits
@@ -86,23 +87,45 @@ class _Pending:
 class _Kidnap:
     t_s: float
     to: tuple[float, float]
+    before: Any  # the reference up to the kidnapping (a Trajectory)
     done: bool = False
+
+
+def _kidnap_spot(
+    rng: np.random.Generator, x: float, y: float, clear: Any = None
+) -> tuple[float, float]:
+    """A spot in MATCH_AREA KIDNAP_MIN_M..KIDNAP_MAX_M from (x, y) m (and ``clear(tx, ty)``
+    when given); the last one drawn if 1000 draws found none."""
+    x0, y0, x1, y1 = MATCH_AREA
+    for _ in range(1000):
+        tx, ty = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
+        if KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M and (
+            clear is None or clear(tx, ty)
+        ):
+            break
+    return tx, ty
+
+
+def _after_kidnap(seed: int, duration_s: float, kidnap: _Kidnap, heading: float) -> Any:
+    """The reference: ``kidnap.before``, then match motion from ``kidnap.to``."""
+    from robotd.sim.trajectories import kidnapping, match_random
+
+    tx, ty = kidnap.to
+    after = match_random(
+        seed + 1, duration_s - kidnap.t_s + 1.0, area=MATCH_AREA, start=(tx, ty, heading)
+    )
+    return kidnapping(kidnap.before, after, t_jump_s=kidnap.t_s)
 
 
 def _reference(seed: int, duration_s: float, rng: np.random.Generator) -> tuple[Any, _Kidnap]:
     """Match-like motion with one kidnapping between 35 % and 65 % of the match."""
-    from robotd.sim.trajectories import kidnapping, match_random
+    from robotd.sim.trajectories import match_random
 
     t_k = float(rng.uniform(0.35, 0.65)) * duration_s
     before = match_random(seed, t_k + 1.0, area=MATCH_AREA)
     x, y, th = before.pose_at(t_k)
-    x0, y0, x1, y1 = MATCH_AREA
-    for _ in range(1000):
-        tx, ty = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
-        if KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M:
-            break
-    after = match_random(seed + 1, duration_s - t_k + 1.0, area=MATCH_AREA, start=(tx, ty, th))
-    return kidnapping(before, after, t_jump_s=t_k), _Kidnap(t_k, (tx, ty))
+    kidnap = _Kidnap(t_k, _kidnap_spot(rng, x, y), before)
+    return _after_kidnap(seed, duration_s, kidnap, th), kidnap
 
 
 def run_match(cfg: Config, duration_s: float, seed: int, plot: str | None = None) -> dict[str, Any]:
@@ -264,8 +287,7 @@ class _MatchRig:
             t_ns = self.clock.now_ns()
             t_match = (t_ns - t_start) / 1e9
             if not self.kidnap.done and t_match >= self.kidnap.t_s:
-                self.world.kidnap(*self.kidnap.to, self.world.pose[2])
-                self.kidnap.done = True
+                self._kidnap_now()
             if k % CONTROL_EVERY == 0:
                 self._control(t_ns, t_match)
             if t_ns >= next_capture:
@@ -291,6 +313,28 @@ class _MatchRig:
             m.WheelSpeeds(wheel_rad_s=(0.0, 0.0, 0.0, 0.0)), self._mcu_s(self.clock.now_ns())
         )
         self._step_world(self.clock.now_ns() + round(PHYSICS_DT_S * 1e9))
+
+    def _kidnap_now(self) -> None:
+        """Pick the robot up and put it down KIDNAP_MIN_M..KIDNAP_MAX_M from where it is.
+
+        The spot was drawn from the reference's pose, and the driver can lag that by
+        metres (seed 10606: the spot was 0.36 m from the robot, no kidnapping at all);
+        then a spot is drawn again from the robot's own position, clear of the others,
+        and the reference after the jump starts there.
+        """
+        x, y, th = self.world.pose
+        tx, ty = self.kidnap.to
+        if not KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M:
+            rng = np.random.default_rng([self.seed, 0x4B1D])
+            self.kidnap.to = _kidnap_spot(rng, x, y, self._spot_clear)
+            heading = self.kidnap.before.pose_at(self.kidnap.t_s)[2]
+            self.ref = _after_kidnap(self.seed, self.duration_s, self.kidnap, heading)
+            log.info("kidnap spot re-drawn %.2f m from the robot (the reference's was %.2f m)",
+                     math.hypot(self.kidnap.to[0] - x, self.kidnap.to[1] - y),
+                     math.hypot(tx - x, ty - y))  # fmt: skip
+        self.world.kidnap(*self.kidnap.to, th)
+        self.kidnap.done = True
+        self.trace.kidnap_m = math.hypot(self.kidnap.to[0] - x, self.kidnap.to[1] - y)
 
     def _spot_clear(self, x: float, y: float) -> bool:
         """No other robot within KICKOFF_CLEARANCE_M (rim to rim) of our body at (x, y)."""

@@ -47,6 +47,7 @@ class MatchTrace:
     duration_s: float
     seed: int
     kidnap_t_s: float
+    kidnap_m: float = math.nan  # how far the robot was carried (m)
     t_s: list[float] = field(default_factory=list)
     truth: list[tuple[float, float, float]] = field(default_factory=list)
     est: list[tuple[float, float, float]] = field(default_factory=list)
@@ -131,6 +132,7 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         "heading_max_err_deg": math.degrees(float(np.abs(dth).max())),
         "recover_s": rec,
         "kidnap_t_s": trace.kidnap_t_s,
+        "kidnap_m": trace.kidnap_m,
         "kidnap_detections": kidnaps,
         "reinits_outside_kidnap": max(0, kidnaps - min(true_hits, 1)),
         # A re-initialisation that left the position worse than it found it.

@@ -89,3 +89,23 @@ def test_kick_off_waits_until_no_robot_stands_on_the_spot() -> None:
     assert all(math.hypot(ox - x, oy - y) > 1.0 for ox, oy, _ in others)
     assert contacts >= 1  # it had shoved ours off the spot while the gyro calibrated
     assert rig.world.contacts == contacts  # no overlap resolved by a jump at kick-off
+
+
+def test_the_kidnapping_moves_the_robot_from_where_it_is_not_from_the_reference() -> None:
+    """The spot is drawn from the reference's pose; a driver lagging it by metres once got
+    a 0.36 m "kidnapping" (seed 10606). Then the spot is drawn again from the robot."""
+    from robotd.sim.match import KIDNAP_MAX_M, KIDNAP_MIN_M, _MatchRig
+
+    rig = _MatchRig(CFG, 20.0, seed=7)
+    x, y, th = rig.world.pose
+    rig.kidnap.to = (x + 0.3, y)  # as if the driver had lagged to next to the spot
+    rig._kidnap_now()
+    tx, ty, th_after = rig.world.pose
+    assert KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M
+    assert (tx, ty) == rig.kidnap.to and rig._spot_clear(tx, ty) and th_after == th
+    rx, ry, _ = rig.ref.pose_at(rig.kidnap.t_s + 1e-3)  # the reference goes on from there
+    assert math.hypot(rx - tx, ry - ty) < 0.01
+    far = (tx + KIDNAP_MIN_M + 0.5, ty)  # a spot far enough away is kept
+    rig.kidnap.to, rig.kidnap.done = far, False
+    rig._kidnap_now()
+    assert rig.world.pose[:2] == far
