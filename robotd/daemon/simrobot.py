@@ -47,8 +47,6 @@ PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly 
 # tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
 POSE_HISTORY_S: Final = 1.0
 EXTRAPOLATE_MAX_S: Final = 0.02  # a render-ahead camera asks for a pose <= ~10 ms ahead
-PHYSICS_MAX_STEP_S: Final = 0.004  # after a stall the world catches up in steps this long
-PHYSICS_MAX_CATCH_UP_S: Final = 0.5  # ...for at most this long (beyond: the machine is broken)
 
 
 class SimHardware(Protocol):
@@ -222,33 +220,21 @@ class SimRobot:
             if delay > 0 and self._stop.wait(delay):
                 break
             now = time.monotonic()
+            dt = min(now - last, 0.05)  # a stalled thread must not teleport the robot
             self.physics_lag_max_s = max(self.physics_lag_max_s, now - next_t)
-            # A descheduled thread catches up in steps of at most PHYSICS_MAX_STEP_S: the
-            # robot went on moving meanwhile, and the MCU's encoders (their own thread)
-            # counted that motion. (Clamping the step to 50 ms lost it: after a 100 ms
-            # stall at 2 m/s the wheels had said 0.1 m more than the world moved.)
-            t = last
-            end = min(now, last + PHYSICS_MAX_CATCH_UP_S)
             last = now
             next_t = max(next_t + period, now)
             wheels = np.asarray(self.mcu.wheel_speeds_rad_s, dtype=np.float64)
-            while t < end:
-                dt = min(end - t, PHYSICS_MAX_STEP_S)
-                t += dt
-                self._step_world(dt, wheels, t if t < end else now)
+            with self._lock:
+                self.world.step(dt, wheels)
+                _vx, _vy, omega = self.world.velocity
+                x, y, th = self.world.pose
+                self._poses.append((int(now * 1e9), float(x), float(y), float(th)))
+                mvx, mvy = self.world.moved_velocity
+                if self._state_out is not None:
+                    self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
+                self._motion = (float(th), float(omega), mvx, mvy)
             self.steps += 1
-
-    def _step_world(self, dt: float, wheels: np.ndarray, t_s: float) -> None:
-        """One world step of ``dt`` s ending at monotonic time ``t_s`` (s)."""
-        with self._lock:
-            self.world.step(dt, wheels)
-            _vx, _vy, omega = self.world.velocity
-            x, y, th = self.world.pose
-            self._poses.append((int(t_s * 1e9), float(x), float(y), float(th)))
-            mvx, mvy = self.world.moved_velocity
-            if self._state_out is not None:
-                self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
-            self._motion = (float(th), float(omega), mvx, mvy)
 
     # --- the camera -----------------------------------------------------------------------
 
