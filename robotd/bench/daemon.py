@@ -152,7 +152,7 @@ async def _realtime_run(
         "ekf_replayed_events": daemon.ekf.stats.replayed_events,
         "feed_dropped": daemon.feed.dropped,
         "feed_pushed": daemon.feed.pushed,
-        "feed_wait_ms": daemon.feed.wait_ns / 1e6,
+        "feed_delay_ms": daemon.feed.delay_ns / 1e6,
         "loop_pinned_cpu": daemon.pinning.cpu if daemon.pinning and daemon.pinning.active else None,
         "threads_moved_off_loop_cpu": daemon.pinning.moved if daemon.pinning else 0,
     }

@@ -76,9 +76,7 @@ class ImuTask:
                 continue
             batch = [sample, *source.drain()]
             for i, s in enumerate(batch):
-                feed.push(
-                    s.t_ns, ekf.update_gyro, s.rate_rad_s, s.heading_rad, s.accel, stream="imu"
-                )
+                feed.push(s.t_ns, ekf.update_gyro, s.rate_rad_s, s.heading_rad, s.accel)
                 if i % BATCH_YIELD == BATCH_YIELD - 1:
                     await asyncio.sleep(0)  # a backlog after a stall must not hog the loop
             gate.sensor_seen("gyro", batch[-1].t_ns)

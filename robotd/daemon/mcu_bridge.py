@@ -205,9 +205,7 @@ class McuBridge:
         # order with the gyro samples.
         t_end = min(link.mcu_time_to_ns(msg.mcu_time_us) or now_ns, now_ns)
         t_mid = t_end - int(dt * 0.5e9)
-        self.daemon.feed.push(
-            t_mid, self.daemon.ekf.update_wheels, self.wheel_rad_s, stream="odometry"
-        )
+        self.daemon.feed.push(t_mid, self.daemon.ekf.update_wheels, self.wheel_rad_s)
         self.daemon.motion.gate.sensor_seen("odometry", now_ns)
 
     # --- commands out -------------------------------------------------------------------

@@ -152,18 +152,18 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             assert len(spy.errors) >= 3
             assert max(e for e, _ in spy.errors) < 0.02, spy.errors
             assert max(h for _, h in spy.errors) < 0.5, spy.errors
-            # now against now, sampled at 20 Hz: the filter predicted through the time its
-            # slowest sensor stream lags (the feed's watermark: ~10-40 ms, up to ~100 ms with
-            # the machine loaded), at up to 2 m/s and 3 m/s^2. One sample of a drive may be
-            # an outlier: on a loaded machine about one drive in ten shows one at 0.1-0.2 m
-            # that is not traced yet (issue 7's note); more than one, or a larger one, fails.
+            # now against now, sampled at 20 Hz: the filter predicted through the odometry
+            # feed's reorder wait (25-150 ms, longer on a loaded machine), in which the drive
+            # can swing from +3 to -3 m/s^2: off by (6/2)·age² beyond what the filter is off
+            # between fixes. One sample of a drive may be an outlier: on a loaded machine
+            # about one drive in ten shows one at 0.1-0.2 m that is not traced yet (issue
+            # 7's note); more than one, or a larger one, fails.
             assert len(lagged) >= 10
-            errs = sorted(e for e, _ in lagged)
-            why = f"worst {max(lagged)} (error m, age s) of {len(lagged)}; physics lag max " + (
+            over = sorted(((e, a) for e, a in lagged if e > 0.05 + 3.0 * a * a), reverse=True)
+            why = f"over the bound: {over} (error m, age s) of {len(lagged)}; physics lag max " + (
                 f"{d.sim.physics_lag_max_s:.3f} s"
             )
-            assert errs[-1] < 0.25 and errs[-2] < 0.05, why
-            assert errs[len(errs) // 2] < 0.02, why
+            assert len(over) <= 1 and all(e < 0.25 for e, _ in over), why
             # the published pose says where it came from
             sources = set()
             for _ in range(200):

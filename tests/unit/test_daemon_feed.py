@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from robotd.daemon.feed import MeasurementFeed
 
-MS = 1_000_000
-
 
 class Clock:
     def __init__(self) -> None:
@@ -15,65 +13,44 @@ class Clock:
         return self.ns
 
 
-def test_samples_wait_for_the_slowest_stream_and_go_in_in_time_order() -> None:
+def test_samples_are_applied_in_time_order_after_the_delay() -> None:
     clock = Clock()
-    feed = MeasurementFeed(clock_ns=clock)
+    feed = MeasurementFeed(delay_s=0.02, clock_ns=clock)
     got: list[tuple[int, str]] = []
 
     def apply(t_ns: int, what: str) -> None:
         got.append((t_ns, what))
 
     t0 = clock.ns
-    feed.push(t0 - 12 * MS, apply, "gyro", stream="imu")
-    feed.push(t0 - 1 * MS, apply, "odo", stream="odometry")  # fresh
-    assert feed.flush() == 1  # only what the IMU has passed
-    assert feed.wait_ns == 12 * MS
-    feed.push(t0 - 8 * MS, apply, "gyro", stream="imu")  # the rest of its FIFO batch
-    feed.push(t0 - 3 * MS, apply, "gyro", stream="imu")
-    assert feed.flush() == 2 and len(feed) == 1  # the odometry at -1 ms still waits
-    feed.push(t0 + 1 * MS, apply, "gyro", stream="imu")
-    assert feed.flush() == 1
-    assert got == [
-        (t0 - 12 * MS, "gyro"), (t0 - 8 * MS, "gyro"), (t0 - 3 * MS, "gyro"), (t0 - 1 * MS, "odo")
-    ]  # fmt: skip
-
-
-def test_after_a_stall_the_backlog_goes_in_at_once() -> None:
-    clock = Clock()
-    feed = MeasurementFeed(clock_ns=clock)
-    clock.ns += 300 * MS  # the loop stalled; both streams' samples arrive together
-    for k in range(30):
-        t = clock.ns - 300 * MS + k * 10 * MS
-        feed.push(t, lambda t: None, stream="odometry")
-        feed.push(t + 2 * MS, lambda t: None, stream="imu")
-    # no fixed wait: all but the IMU's newest, which is newer than any odometry yet
-    assert feed.flush() == 59 and len(feed) == 1
-    assert feed.wait_ns == 10 * MS
-
-
-def test_a_stream_that_stops_is_not_waited_for_beyond_the_cap() -> None:
-    clock = Clock()
-    feed = MeasurementFeed(max_delay_s=0.15, clock_ns=clock)
-    got: list[int] = []
-    feed.push(clock.ns, lambda t: got.append(t), stream="imu")  # then the IMU goes quiet
-    for _ in range(40):
-        clock.ns += 10 * MS
-        feed.push(clock.ns, lambda t: got.append(t), stream="odometry")
-        feed.flush()
-    # odometry 150+ ms ahead of the IMU's last sample: applied up to the newest
-    assert got[-1] == clock.ns and feed.wait_ns == 0
-    assert got == sorted(got)
+    feed.push(t0 - 1_000_000, apply, "odo")  # fresh
+    feed.push(t0 - 8_000_000, apply, "gyro")  # older, arrives later (a FIFO batch)
+    assert feed.flush() == 0  # both are younger than the 20 ms wait
+    clock.ns += 30_000_000
+    assert feed.flush() == 2
+    assert got == [(t0 - 8_000_000, "gyro"), (t0 - 1_000_000, "odo")]
 
 
 def test_a_sample_older_than_what_was_applied_is_dropped_not_replayed() -> None:
     clock = Clock()
-    feed = MeasurementFeed(clock_ns=clock)
+    feed = MeasurementFeed(delay_s=0.02, clock_ns=clock)
     got: list[int] = []
-    feed.push(clock.ns, lambda t: got.append(t), stream="odometry")
-    clock.ns += 100 * MS
+    feed.push(clock.ns, lambda t: got.append(t))
+    clock.ns += 100_000_000
     feed.flush()
-    assert not feed.push(clock.ns - 150 * MS, lambda t: got.append(t), stream="imu")
+    assert not feed.push(clock.ns - 150_000_000, lambda t: got.append(t))
     assert feed.dropped == 1 and len(got) == 1
+
+
+def test_the_wait_grows_with_lateness_and_shrinks_again() -> None:
+    clock = Clock()
+    feed = MeasurementFeed(delay_s=0.02, clock_ns=clock)
+    feed.push(clock.ns - 60_000_000, lambda t: None)  # 60 ms late
+    assert feed.delay_ns == 90_000_000  # 1.5 x
+    for _ in range(500):  # then punctual samples for longer than the window
+        clock.ns += 2_000_000
+        feed.push(clock.ns - 1_000_000, lambda t: None)
+        feed.flush()
+    assert feed.delay_ns == 20_000_000
 
 
 def test_flush_until_and_flush_all() -> None:
@@ -81,7 +58,7 @@ def test_flush_until_and_flush_all() -> None:
     feed = MeasurementFeed(clock_ns=clock)
     got: list[int] = []
     for dt in (5, 1, 3):
-        feed.push(clock.ns - dt * MS, lambda t: got.append(t))
-    assert feed.flush(until_ns=clock.ns - 2 * MS) == 2  # a vision fix captured then
+        feed.push(clock.ns - dt * 1_000_000, lambda t: got.append(t))
+    assert feed.flush(until_ns=clock.ns - 2_000_000) == 2  # a vision fix captured then
     assert feed.flush_all() == 1 and len(feed) == 0
     assert got == sorted(got)
