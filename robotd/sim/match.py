@@ -36,6 +36,7 @@ import logging
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -92,8 +93,9 @@ class _Kidnap:
 
 
 def _kidnap_spot(
-    rng: np.random.Generator, x: float, y: float, clear: Any = None
-) -> tuple[float, float]:
+    rng: np.random.Generator, x: float, y: float,
+    clear: Callable[[float, float], bool] | None = None,
+) -> tuple[float, float]:  # fmt: skip
     """A spot in MATCH_AREA KIDNAP_MIN_M..KIDNAP_MAX_M from (x, y) m (and ``clear(tx, ty)``
     when given); the last one drawn if 1000 draws found none."""
     x0, y0, x1, y1 = MATCH_AREA
@@ -323,18 +325,21 @@ class _MatchRig:
         and the reference after the jump starts there.
         """
         x, y, th = self.world.pose
-        tx, ty = self.kidnap.to
-        if not KIDNAP_MIN_M <= math.hypot(tx - x, ty - y) <= KIDNAP_MAX_M:
+
+        def carried() -> float:
+            return math.hypot(self.kidnap.to[0] - x, self.kidnap.to[1] - y)
+
+        drawn_m = carried()
+        if not KIDNAP_MIN_M <= drawn_m <= KIDNAP_MAX_M:
             rng = np.random.default_rng([self.seed, 0x4B1D])
             self.kidnap.to = _kidnap_spot(rng, x, y, self._spot_clear)
             heading = self.kidnap.before.pose_at(self.kidnap.t_s)[2]
             self.ref = _after_kidnap(self.seed, self.duration_s, self.kidnap, heading)
             log.info("kidnap spot re-drawn %.2f m from the robot (the reference's was %.2f m)",
-                     math.hypot(self.kidnap.to[0] - x, self.kidnap.to[1] - y),
-                     math.hypot(tx - x, ty - y))  # fmt: skip
+                     carried(), drawn_m)  # fmt: skip
         self.world.kidnap(*self.kidnap.to, th)
         self.kidnap.done = True
-        self.trace.kidnap_m = math.hypot(self.kidnap.to[0] - x, self.kidnap.to[1] - y)
+        self.trace.kidnap_m = carried()
 
     def _spot_clear(self, x: float, y: float) -> bool:
         """No other robot within KICKOFF_CLEARANCE_M (rim to rim) of our body at (x, y)."""
