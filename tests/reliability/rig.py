@@ -49,13 +49,21 @@ SLOW_CALLBACK_S = 0.25  # pings every 0.5 s: fine-grained enough to see a stall
 
 
 def rig_config(model: Path | None, *extra: str) -> Config:
-    """The simulated robot's config for the rig: loopback ports, faster health, light camera."""
+    """The simulated robot's config for the rig: loopback ports, faster health, light camera.
+
+    No opponents: the robot turns in place at the grid's centre, and the seed's opponent
+    crosses it about 17 s into the world's clock. A shove during a fault's hold (the camera
+    frozen, so nothing corrects the pose) rightly grows the position std past the gate's
+    limit and stops the motors, and the fault's row then measured the shove, not the fault
+    (CI, 2026-12-21: camera-frozen read "stopped (gate: pose_lost)"). Contacts have their
+    own tests (tests/unit/test_sim_world.py, test_match_run.py, the match runs).
+    """
     cfg = load_config(
         env={},
         overrides=[
             "net.pub_endpoint=tcp://127.0.0.1:*", "net.cmd_endpoint=tcp://127.0.0.1:*",
             "net.health_rate_hz=5", "camera.fps=10", "imu.bias_calibration_s=0.5",
-            "log.level=WARNING", "sim.opponents=1",
+            "log.level=WARNING", "sim.opponents=0",
             *([f"vision.model={model}", "vision.method=cnn"] if model else ["vision.method=none"]),
             *extra,
         ],

@@ -14,7 +14,7 @@ from urllib.parse import urlsplit
 import pytest
 import zmq
 
-from tests.reliability.inject import Observed, measure_fault
+from tests.reliability.inject import Observed, baseline, measure_fault
 from tests.reliability.observe import observed
 from tests.reliability.rig import DaemonRig, running_daemon
 from tests.reliability.rows import NA, RUNS, record
@@ -22,6 +22,11 @@ from tests.reliability.rows import NA, RUNS, record
 SLOW_S = 3.0
 VANISHING_SUBS = 50
 JUMP_S = 3600.0
+# Published poses/s with the stalled subscriber, vs the same span just before. A publisher
+# that blocked on it would publish next to nothing; under the tests' asyncio debug mode the
+# loop itself wanders between 60 and 110 poses/s, and 8 runs measured 0.76-1.05.
+RATE_KEPT = 0.5
+RECEIVED_SHARE = 0.95  # of those, what the healthy subscriber must have received
 
 
 def _tcp_addr(endpoint: str) -> tuple[str, int]:
@@ -44,22 +49,41 @@ async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> 
     return await observed("net", measure)
 
 
+def _pose_rates(rig: DaemonRig, since: tuple[int, int, float]) -> tuple[float, float]:
+    """(published, received by the rig's healthy subscriber) poses/s since ``since``."""
+    seq0, poses0, t0 = since
+    span_s = time.monotonic() - t0
+    return (rig.daemon.pose_seq - seq0) / span_s, (rig.poses - poses0) / span_s
+
+
+def _mark(rig: DaemonRig) -> tuple[int, int, float]:
+    return rig.daemon.pose_seq, rig.poses, time.monotonic()
+
+
 async def _slow(rig: DaemonRig, pub: str) -> dict[str, Any]:
     slow = rig.ctx.socket(zmq.SUB)
     slow.setsockopt(zmq.RCVHWM, 1)
     slow.setsockopt(zmq.RCVBUF, 4096)  # and a tiny kernel buffer: TCP backs up at once
     slow.setsockopt(zmq.LINGER, 0)
-    poses0, jitter0 = rig.poses, rig.daemon.motion.loop.jitter.summary()
+    # The same span without the stalled subscriber first: on a loaded machine the loop
+    # itself publishes less than the configured rate, so the check is a ratio in one run.
+    await baseline(rig)
+    before = _mark(rig)
+    await asyncio.sleep(SLOW_S)
+    published_before, _ = _pose_rates(rig, before)
+    jitter0 = rig.daemon.motion.loop.jitter.summary()
 
     def connect() -> None:
         slow.connect(pub)
         slow.subscribe(b"")
 
-    t0 = time.monotonic()
+    during = _mark(rig)
     obs = await measure_fault(rig, "publisher", connect, None, hold_s=SLOW_S, resume_wait_s=2)
-    rate = (rig.poses - poses0) / (time.monotonic() - t0)
+    published, received = _pose_rates(rig, during)
     slow.close(linger=0)
-    return {"sub-slow": obs, "healthy_sub_rate_hz": rate, "jitter_before": jitter0,
+    return {"sub-slow": obs, "published_before_hz": published_before,
+            "published_hz": published, "healthy_sub_rate_hz": received,
+            "jitter_before": jitter0,
             "jitter_after": rig.daemon.motion.loop.jitter.summary()}  # fmt: skip
 
 
@@ -126,13 +150,26 @@ def _net_row(row_id: str, obs: Observed, test: str, said: str, **extra: Any) -> 
 
 async def test_slow_subscriber(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
     got = await _net(tmp_path, cnn_model, monkeypatch)
-    rate = got["healthy_sub_rate_hz"]
-    # 100 Hz configured; a healthy subscriber keeps getting poses (generous: shared machine)
-    assert rate > 50, f"a stalled subscriber slowed everyone down: {rate:.0f} Hz"
+    before, published, rate = (
+        got["published_before_hz"],
+        got["published_hz"],
+        got["healthy_sub_rate_hz"],
+    )
+    # The publisher kept its pace (generous: the machine is shared, and the two spans are
+    # a few seconds apart), and the healthy subscriber got what it published (ZeroMQ drops
+    # for the stalled one only; a few messages may still be in flight).
+    assert published >= RATE_KEPT * before, (
+        f"a stalled subscriber slowed the publisher: {published:.0f} poses/s, "
+        f"{before:.0f} poses/s just before it connected"
+    )
+    assert rate >= RECEIVED_SHARE * published, (
+        f"the healthy subscriber got {rate:.0f} of {published:.0f} poses/s published"
+    )
     _net_row(
         "sub-slow", got["sub-slow"], "test_slow_subscriber",
-        f"pose messages to a healthy subscriber meanwhile: {rate:.0f} Hz",
-        healthy_sub_rate_hz=round(rate, 1),
+        f"pose messages to a healthy subscriber meanwhile: {rate:.0f} Hz "
+        f"({before:.0f} Hz published before it connected)",
+        healthy_sub_rate_hz=round(rate, 1), published_before_hz=round(before, 1),
         control_jitter_p99_ms=got["jitter_after"]["p99"],
     )  # fmt: skip
 

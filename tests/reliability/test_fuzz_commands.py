@@ -39,6 +39,8 @@ FLOOD_CLIENTS = 8
 FLOOD_EACH = 150
 PIPELINED = 800  # under the REP + DEALER high-water marks: every reply must arrive
 PHASE_BUDGET_S = 60.0  # every phase must finish in this (a hang is a failure, not a wait)
+DRIVING_FUZZ = 300  # malformed requests while the robot drives
+DRIVING_CHUNK = 50  # sent between two renewals of the valid command
 REPLY_TIMEOUT_S = 5.0
 
 COMMANDS = ("status", "start", "stop", "goto", "velocity", "set_heading_offset", "set_pose",
@@ -208,11 +210,9 @@ async def _client_flood(rig: DaemonRig, rng: random.Random) -> int:
 
 async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
     rng = random.Random(SEED)
-    # No other robot on the field: one that drives into ours while it stands moves it (and
-    # its estimate, which follows the push), and "the fuzz moved nothing" could not be told
-    # from that (a clean-clone run saw the estimate 0.125 m off with every wheel command
-    # zero; the one opponent is the likely cause, three runs alone passed).
-    async with running_daemon(tmp_path, None, "sim.opponents=0") as rig:
+    # The rig has no other robot on the field (rig_config): one that drives into ours
+    # while it stands would move it, and "the fuzz moved nothing" could not be told.
+    async with running_daemon(tmp_path, None) as rig:
         d = rig.daemon
         await until(lambda: rig.health()["state"] == "ok", 20.0, "a healthy daemon")
         pose0 = d.ekf.estimate()
@@ -241,11 +241,18 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
         # --- driving robot: malformed commands leave the valid command alone ---------------
         await rig.drive()
         await until(rig.moving, what="turning under a valid command")
-        before = (d.motion.mode, d.commands.history[:])
-        replies = await asyncio.wait_for(_send_all(rig, corpus[:300]), PHASE_BUDGET_S)
-        assert not any(r.get("ok") for r in replies)
-        assert (d.motion.mode, d.commands.history) == before
-        assert rig.moving(), "a malformed command stopped or changed the motion"
+        mode, history = d.motion.mode, d.commands.history[:]
+        # In chunks, with the operator renewing the valid command between them (a command
+        # lasts 10 s at most; on a loaded machine 300 requests can take longer than that).
+        for at in range(0, DRIVING_FUZZ, DRIVING_CHUNK):
+            chunk = corpus[at : at + DRIVING_CHUNK]
+            replies = await asyncio.wait_for(_send_all(rig, chunk), PHASE_BUDGET_S)
+            assert not any(r.get("ok") for r in replies)
+            assert d.motion.mode == mode, "a malformed command changed the motion mode"
+            assert rig.moving(), "a malformed command stopped the motion"
+            assert (await rig.spin())["ok"]
+            history.append("velocity")
+        assert d.commands.history == history, "a malformed command reached a handler"
 
         # --- the daemon is unharmed ---------------------------------------------------
         status = await request(d.cmd.endpoint if d.cmd else "", {"cmd": "status"}, context=rig.ctx)
@@ -253,7 +260,7 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
         rig.check_watchdog(since=t_fuzz)
         assert not rig.daemon_task_done()
         refused = d.cmd.refused if d.cmd else 0
-    total = len(corpus) + PIPELINED + flooded + 300
+    total = len(corpus) + PIPELINED + flooded + DRIVING_FUZZ
     print(
         f"\nfuzz: {total} malformed requests ({len(corpus)} distinct), {refused} refused, "
         f"0 accepted, 0 non-zero wheel commands; 1 MiB request dropped by ZeroMQ; "
