@@ -160,8 +160,11 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             # with the filter right at every fix, not traced yet (issue 7's note, session 7).
             assert len(lagged) >= 10
             over = sorted(((e, a) for e, a in lagged if e > 0.05 + 3.0 * a * a), reverse=True)
+            st = d.ekf.stats
             why = f"over the bound: {over} (error m, age s) of {len(lagged)}; physics lag max " + (
-                f"{d.sim.physics_lag_max_s:.3f} s"
+                f"{d.sim.physics_lag_max_s:.3f} s; filter hits {st.hits}, bumps {st.bumps}, "
+                f"skids {st.skids}, slip episodes {st.slip_events}, odometry skipped "
+                f"{st.odo_skipped}"
             )
             assert len(over) <= 3 and all(e < 0.25 for e, _ in over), why
             # the published pose says where it came from
