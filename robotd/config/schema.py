@@ -310,6 +310,12 @@ class FusionSection:
     bump_dv_m_s: float = opt(
         1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
     )
+    # Off: at 0.2 (the half-normal fit of 9 clipped pushes in 12 simulated matches) an A/B
+    # on 17 seeds was even (2 better, 2 worse by up to 0.12 m of max error; docs/FUSION.md).
+    bump_excess_m_s: float = opt(
+        0.0, min=0.0, max=5.0,
+        doc="scale of the half-normal prior on a clipped axis' unmeasured velocity change; 0 = off",
+    )  # fmt: skip
     traction_window_s: float = opt(
         0.2, min=0.01, max=2.0, doc="traction check window (robotd.fusion.traction)"
     )

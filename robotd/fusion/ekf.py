@@ -47,6 +47,7 @@ from robotd.fusion.engine import (
     _mahalanobis2,
 )
 from robotd.fusion.history import Event
+from robotd.fusion.resets import RAIL_UNKNOWN, RAIL_X, RAIL_Y
 from robotd.fusion.slip import RESUME, SKIP
 from robotd.fusion.types import FloatArray, PoseEstimate
 from robotd.fusion.vision import open_at_grid_edge
@@ -135,7 +136,7 @@ class PoseEkf(VisionFixes):
             accel is not None and self.params.accel_input
             and math.isfinite(accel.ax) and math.isfinite(accel.ay)
         ):  # fmt: skip
-            a = (float(accel.ax), float(accel.ay), bool(accel.saturated))
+            a = (float(accel.ax), float(accel.ay), _rails(accel))
         return self._add("gyro", t_ns, (float(rate_rad_s), h, a))
 
     def update_position(self, t_ns: int, xy: Any, cov2: Any, source: str = "cnn") -> bool:
@@ -362,7 +363,7 @@ class PoseEkf(VisionFixes):
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
                 zero.interrupt()
                 span_s = 0.0 if prev is None else min(ev.t_ns - prev[0], ACCEL_STALE_NS) / 1e9
-                self._bump(accel[0], accel[1], span_s)
+                self._bump(accel[0], accel[1], span_s, accel[2])
                 self._accel_in = (ev.t_ns, 0.0, 0.0)  # the clipped value is no measurement
                 if self._slip.bump(ev.t_ns) and first:
                     self.stats.slip_events += 1
@@ -402,3 +403,17 @@ class PoseEkf(VisionFixes):
             self._update(m.H_HEADING, hx, np.array([heading]), rh, m.residual_heading, None)
         self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
         return ok
+
+
+def _rails(accel: Any) -> int:
+    """The accelerometer sample's clipping as :data:`robotd.fusion.resets` rail bits (0: none).
+
+    A sample flagged ``saturated`` without saying which axes (an object with no
+    ``rail_x``/``rail_y``) is :data:`RAIL_UNKNOWN`: a bump, but no axis a lower bound.
+    """
+    bits = (RAIL_X if getattr(accel, "rail_x", False) else 0) | (
+        RAIL_Y if getattr(accel, "rail_y", False) else 0
+    )
+    if not bits and accel.saturated:
+        return RAIL_UNKNOWN
+    return bits

@@ -53,6 +53,59 @@ def test_a_collision_spike_widens_the_velocity_and_stops_trusting_the_wheels(cfg
     assert ekf.state[1] - y_hit < 0.05
 
 
+def _shoved_from_rest(cfg, accel: PlanarAccel) -> PoseEkf:
+    ekf = PoseEkf.from_config(cfg)
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))  # 1 s standing
+    _drive(ekf, k, 1, 0.0, accel)
+    return ekf
+
+
+def test_a_push_at_the_rail_adds_the_expected_unmeasured_part_along_the_clipped_axis(
+    cfg,
+) -> None:
+    """Shoved forward from rest, the forward axis clipped, the sideways one measured: the
+    clipped axis gets the rail's 0.785 m/s plus the half-normal prior's mean; the measured
+    axis exactly what it read; and the clipped axis is the less certain one."""
+    excess = 0.2
+    cfg = load_config(env={}, overrides=[f"fusion.bump_excess_m_s={excess}"])
+    ekf = _shoved_from_rest(cfg, PlanarAccel(20.0, 157.0, saturated=True, rail_y=True))
+    span = GYRO_NS / 1e9
+    assert ekf.state[4] == pytest.approx(157.0 * span + excess * math.sqrt(2 / math.pi), abs=1e-6)
+    assert ekf.state[3] == pytest.approx(20.0 * span, abs=1e-6)
+    extra = ekf.covariance[4, 4] - ekf.covariance[3, 3]
+    assert extra == pytest.approx(excess**2 * (1 - 2 / math.pi), rel=0.05)
+    # the same sample without the axes named (an older source): the lower bound only
+    plain = _shoved_from_rest(cfg, PlanarAccel(20.0, 157.0, saturated=True))
+    assert plain.state[4] == pytest.approx(157.0 * span, abs=1e-6)
+    # and with the prior off (the default), the lower bound only
+    off = load_config(env={}, overrides=["fusion.bump_excess_m_s=0"])
+    assert _shoved_from_rest(off, PlanarAccel(20.0, 157.0, True, False, True)).state[4] == (
+        pytest.approx(157.0 * span, abs=1e-6)
+    )
+
+
+def test_driving_into_something_adds_no_unmeasured_part() -> None:
+    """Driving forward into a standing robot, the backward reading clipped: the robot stops
+    (the inelastic rule), it does not bounce back by the prior's mean."""
+    ekf = PoseEkf.from_config(load_config(env={}, overrides=["fusion.bump_excess_m_s=0.2"]))
+    ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
+    k = _drive(ekf, 1, 400, 1.0, PlanarAccel(0.0, 0.0))
+    _drive(ekf, k, 1, 1.0, PlanarAccel(0.0, -157.0, saturated=True, rail_y=True))
+    assert ekf.state[4] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_planar_accel_names_the_clipped_axes() -> None:
+    g16 = 16 * 9.80665
+    for z in (-1, 1):
+        hit = planar_accel((g16, 3.0, 9.8), z, range_g=16.0)
+        assert (hit.saturated, hit.rail_x, hit.rail_y) == (True, True, False)
+        hit = planar_accel((1.0, -g16, 9.8), z, range_g=16.0)
+        assert (hit.saturated, hit.rail_x, hit.rail_y) == (True, False, True)
+    calm = planar_accel((1.0, 2.0, 9.8), -1, range_g=16.0)
+    assert not (calm.saturated or calm.rail_x or calm.rail_y)
+
+
 def test_slip_ends_when_the_wheels_agree_again(cfg) -> None:
     ekf = PoseEkf.from_config(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)

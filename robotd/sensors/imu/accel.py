@@ -7,7 +7,10 @@ axis, so its x points left. The start-up calibration's mean reading at rest hold
 accelerometer's offsets (and a tilt's share of gravity); its planar part is subtracted.
 
 A reading at the rail of the full-scale range (a collision: a few milliseconds of tens of
-g) is flagged ``saturated``: it no longer says how hard the robot was hit.
+g) is flagged ``saturated``: it no longer says how hard the robot was hit. ``rail_x`` and
+``rail_y`` say which robot-frame axes were clipped (each chip axis is a robot axis, up to
+its sign): along those the reading is only a lower bound of the acceleration, while an
+axis within range is still measured.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ class PlanarAccel:
     ax: float
     ay: float
     saturated: bool = False
+    rail_x: bool = False  # ax is clipped at the rail: the true value is at least as large
+    rail_y: bool = False
 
 
 def planar_accel(
@@ -44,10 +49,10 @@ def planar_accel(
         raise ValueError(f"z_sign must be +1 or -1, got {z_sign!r}")
     cx, cy = float(accel_chip_m_s2[0]), float(accel_chip_m_s2[1])
     rail = SATURATION * range_g * STANDARD_GRAVITY_M_S2
-    sat = abs(cx) >= rail or abs(cy) >= rail
+    rail_x, rail_y = abs(cx) >= rail, abs(cy) >= rail
     ax = -z_sign * (cx - float(rest_mean_m_s2[0]))
     ay = cy - float(rest_mean_m_s2[1])
-    return PlanarAccel(ax, ay, sat)
+    return PlanarAccel(ax, ay, rail_x or rail_y, rail_x, rail_y)
 
 
 def chip_specific_force(ax_r: float, ay_r: float, z_sign: int) -> tuple[float, float, float]:
