@@ -47,6 +47,10 @@ PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly 
 # tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
 POSE_HISTORY_S: Final = 1.0
 EXTRAPOLATE_MAX_S: Final = 0.02  # a render-ahead camera asks for a pose <= ~10 ms ahead
+# How long a frame waits for a stalled physics thread to reach its capture time: a real
+# camera sees the world at its exposure, so a frame must not show an older pose under a
+# newer stamp (0.53 degrees of heading at a marker fix in a loaded test run).
+FRAME_WAIT_MAX_S: Final = 0.2
 
 
 class SimHardware(Protocol):
@@ -158,6 +162,8 @@ class SimRobot:
         self._renderer: Any = None
         self._pano: Any = None  # simpano.PanoramaCamera when the method uses markers
         self._lock = threading.Lock()
+        self._stepped = threading.Condition(self._lock)  # notified after each physics step
+        self.frames_waited = 0  # frames that waited for the physics to reach their time
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.camera_unplugged = False
@@ -234,6 +240,7 @@ class SimRobot:
                 if self._state_out is not None:
                     self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
                 self._motion = (float(th), float(omega), mvx, mvy)
+                self._stepped.notify_all()
             self.steps += 1
 
     # --- the camera -----------------------------------------------------------------------
@@ -249,7 +256,7 @@ class SimRobot:
             raise CameraUnplugged("simulated camera unplugged")
         if self.camera_frozen and self._last_image is not None:
             return self._last_image.copy()  # a wedged driver: the same buffer, fresh stamps
-        x, y, th = self.pose_at(t_ns)
+        x, y, th = self._pose_for_frame(t_ns)
         with self._lock:
             w = self.world
             obstacles, ball, lighting = w.obstacles, w.ball, w.lighting
@@ -266,6 +273,20 @@ class SimRobot:
     def make_camera(self) -> Any:
         """A ``sim`` frame source drawing :meth:`render` at ``[camera] fps`` in real time."""
         return sim_camera(self.cfg, self.render)
+
+    def _pose_for_frame(self, t_ns: int) -> tuple[float, float, float]:
+        """:meth:`pose_at` ``t_ns`` for a frame: first waits (at most FRAME_WAIT_MAX_S) until
+        the physics thread has come within EXTRAPOLATE_MAX_S of ``t_ns``, so that the pose
+        is not the extrapolation's cap but the world at the frame's stamp."""
+        need_ns = t_ns - int(EXTRAPOLATE_MAX_S * 1e9)
+        with self._stepped:
+            if self._poses and self._poses[-1][0] < need_ns and not self._stop.is_set():
+                self.frames_waited += 1
+                self._stepped.wait_for(
+                    lambda: self._poses[-1][0] >= need_ns or self._stop.is_set(),
+                    FRAME_WAIT_MAX_S,
+                )
+        return self.pose_at(t_ns)
 
     def pose_at(self, t_ns: int) -> tuple[float, float, float]:
         """Ground truth (x m, y m, θ rad) at monotonic time ``t_ns``, interpolated between
@@ -299,7 +320,7 @@ class SimRobot:
         """The 360 camera's frame of the world at capture time ``t_ns`` (the grab thread's)."""
         if self._pano is None:
             raise HardwareError("SimRobot has no 360 camera: vision.method uses no markers")
-        x, y, th = self.pose_at(t_ns)
+        x, y, th = self._pose_for_frame(t_ns)
         with self._lock:
             obstacles = self.world.obstacles
         image: np.ndarray = self._pano.render(x, y, th, obstacles)

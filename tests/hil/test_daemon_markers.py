@@ -150,8 +150,12 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             assert math.hypot(tx - goal[0], ty - goal[1]) < 0.05
             # the filter at each fix's capture time against the world at that time
             assert len(spy.errors) >= 3
-            assert max(e for e, _ in spy.errors) < 0.02, spy.errors
-            assert max(h for _, h in spy.errors) < 0.5, spy.errors
+            at_fixes = (
+                f"{spy.errors} (m, deg); physics lag max {d.sim.physics_lag_max_s:.3f} s, "
+                + (f"frames that waited for the physics {d.sim.frames_waited}")
+            )
+            assert max(e for e, _ in spy.errors) < 0.02, at_fixes
+            assert max(h for _, h in spy.errors) < 0.5, at_fixes
             # now against now, sampled at 20 Hz: the filter predicted through the odometry
             # feed's reorder wait (25-150 ms, longer on a loaded machine), in which the drive
             # can swing from +3 to -3 m/s^2: off by (6/2)·age² beyond what the filter is off

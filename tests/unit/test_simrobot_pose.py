@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import pytest
 
 from robotd.config import Config
-from robotd.daemon.simrobot import EXTRAPOLATE_MAX_S, SimRobot
+from robotd.daemon.simrobot import EXTRAPOLATE_MAX_S, FRAME_WAIT_MAX_S, SimRobot
 
 
 def robot_with_history(steps: list[tuple[int, float, float, float]]) -> SimRobot:
@@ -37,3 +39,36 @@ def test_pose_after_the_newest_step_follows_the_last_motion_for_a_bounded_time()
 def test_pose_before_the_history_is_the_oldest_step() -> None:
     robot = robot_with_history([(100, 1.0, 1.0, 0.5), (200, 2.0, 2.0, 0.5)])
     assert robot.pose_at(0) == (1.0, 1.0, 0.5)
+
+
+def test_a_frame_past_a_stalled_physics_thread_waits_for_the_step_that_covers_it() -> None:
+    """A frame stamped 50 ms after the newest step (the physics thread held off) shows the
+    world at its stamp once the thread steps again, not the extrapolation's 20 ms cap."""
+    ms = 1_000_000
+    robot = robot_with_history([(0, 0.0, 0.0, 0.0), (2 * ms, 0.004, 0.0, 0.0)])  # 2 m/s
+
+    def physics_resumes() -> None:
+        time.sleep(0.03)
+        with robot._stepped:
+            robot._poses.append((52 * ms, 0.104, 0.0, 0.0))
+            robot._stepped.notify_all()
+
+    thread = threading.Thread(target=physics_resumes)
+    thread.start()
+    x, _y, _th = robot._pose_for_frame(52 * ms)
+    thread.join()
+    assert x == pytest.approx(0.104)
+    assert robot.frames_waited == 1
+    # within the extrapolation's reach a frame does not wait
+    assert robot._pose_for_frame(60 * ms)[0] == pytest.approx(0.104 + 2.0 * 0.008)
+    assert robot.frames_waited == 1
+
+
+def test_a_frame_waits_for_the_physics_a_bounded_time() -> None:
+    ms = 1_000_000
+    robot = robot_with_history([(0, 0.0, 0.0, 0.0), (2 * ms, 0.004, 0.0, 0.0)])
+    t0 = time.monotonic()
+    x, _y, _th = robot._pose_for_frame(10_000 * ms)  # the physics never steps again
+    waited = time.monotonic() - t0
+    assert 0.9 * FRAME_WAIT_MAX_S <= waited < 10 * FRAME_WAIT_MAX_S  # then it renders anyway
+    assert x == pytest.approx(0.004 + 2.0 * EXTRAPOLATE_MAX_S)
