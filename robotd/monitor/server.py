@@ -141,7 +141,10 @@ class MonitorServer:
         try:
             await site.start()
         except OSError as err:
-            await self._runner.cleanup()
+            # Cleaned up here and forgotten, so a close() after the error does not clean
+            # the runner up a second time (one such test once hung 300 s in its teardown).
+            runner, self._runner = self._runner, None
+            await runner.cleanup()
             self._ctx.destroy(linger=0)
             raise RobotdError(
                 f"cannot serve on {self.host}:{self.port}: {err.strerror or err} "
