@@ -262,6 +262,10 @@ class FusionSection:
     vision_open_edges: bool = opt(
         True, doc="at the grid's edge a CNN fix says nothing about how far out: one axis only"
     )
+    vision_edge_truncate: bool = opt(
+        True,
+        doc="at the grid's edge the opened axis is bounded by the carpet (truncated Gaussian)",
+    )
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(
         0.75, min=0.0, doc="travel over which CNN errors decorrelate"

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from robotd.config.schema import Config
+from robotd.field import field_preset
 from robotd.fusion import model as m
 from robotd.fusion.engine import (
     ACCEL_STALE_NS,
@@ -72,7 +73,16 @@ class PoseEkf(VisionFixes):
         """A filter for ``cfg.fusion`` with the wheel geometry of ``cfg.drive``."""
         d = cfg.drive
         drive = OmniDrive(d.alpha_deg, l=d.center_to_wheel_m, r=d.wheel_radius_m)
-        return cls(cfg.fusion, drive, gyro_range_dps=cfg.imu.gyro_range_dps)
+        ekf = cls(cfg.fusion, drive, gyro_range_dps=cfg.imu.gyro_range_dps)
+        # Where the robot's centre can be: the carpet less the robot's radius (frame F).
+        x0, y0, x1, y1 = field_preset(cfg.field.preset).carpet
+        r = cfg.sim.robot_radius_m
+        ekf.carpet_limits = ((x0 + r, x1 - r), (y0 + r, y1 - r))
+        return ekf
+
+    carpet_limits: tuple[tuple[float, float], tuple[float, float]] | None = None
+    """(x_min, x_max), (y_min, y_max) of the robot's centre (m, frame F), or None (unknown:
+    the one-sided fixes at the grid's edge stay open); set by :meth:`from_config`."""
 
     # ---------------------------------------------------------------- public inputs
 
@@ -182,7 +192,12 @@ class PoseEkf(VisionFixes):
             self.stats.off_grid += 1
             return False
         if e is not None and self.params.vision_open_edges:
-            edged = open_at_grid_edge(fix, g, (e.x, e.y))
+            bounded = self.params.vision_edge_truncate and self.carpet_limits is not None
+            edged = open_at_grid_edge(
+                fix, g, (e.x, e.y),
+                est_var=(float(e.cov3[0, 0]), float(e.cov3[1, 1])) if bounded else None,
+                limits=self.carpet_limits if bounded else None,
+            )  # fmt: skip
             if edged is not fix:
                 self.stats.edge_opened += 1
                 fix = edged

@@ -20,6 +20,7 @@ the gate's business; ``p_local`` below ``min_p_local`` marks a fix not worth usi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +83,14 @@ class CellFixer:
 OPEN_AXIS_VAR_M2 = 100.0
 
 
-def open_at_grid_edge(fix: CellFix, grid: Grid, est_xy: tuple[float, float]) -> CellFix:
+def open_at_grid_edge(
+    fix: CellFix,
+    grid: Grid,
+    est_xy: tuple[float, float],
+    *,
+    est_var: tuple[float, float] | None = None,
+    limits: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> CellFix:
     """The fix with the axes it cannot tell opened, when its cell lies on the grid's edge.
 
     The network names a cell, and the local mode is a mean of cell centres, so a fix never
@@ -93,6 +101,14 @@ def open_at_grid_edge(fix: CellFix, grid: Grid, est_xy: tuple[float, float]) -> 
     "this far out or further", which the estimate already satisfies: along that axis the
     measurement becomes the estimate itself with OPEN_AXIS_VAR_M2 (no pull, no residual for
     the gate or the kidnap test), and the other axis is fused as before.
+
+    With ``est_var`` (the estimate's variance per axis, m²) and ``limits`` (the lowest and
+    highest the robot's centre can be per axis: the carpet's edge less the robot's radius)
+    the fix says more: the robot is between the outer cell's inner edge and the limit. The
+    estimate's Gaussian truncated to that interval (:func:`truncated_fix`) becomes the
+    measurement: no pull on a confident estimate inside it, the interval's middle for a
+    lost one (10805: an estimate running 0.47 m beyond a robot that stood in the outer
+    column, the axis opened, its velocity wrong).
     """
     col, row = fix.cell % grid.cols, fix.cell // grid.cols
     outer = ((col == 0, col == grid.cols - 1), (row == 0, row == grid.rows - 1))
@@ -101,10 +117,53 @@ def open_at_grid_edge(fix: CellFix, grid: Grid, est_xy: tuple[float, float]) -> 
     for axis, (low, high) in enumerate(outer):
         beyond = est_xy[axis] - xy[axis]
         if (low and beyond < 0) or (high and beyond > 0):
-            xy[axis] = est_xy[axis]
+            z, var = est_xy[axis], OPEN_AXIS_VAR_M2
+            if est_var is not None and limits is not None:
+                size = (grid.width_m, grid.height_m)[axis]
+                lo, hi = (
+                    (limits[axis][0], grid.cell_m) if low else (size - grid.cell_m, limits[axis][1])
+                )
+                z, var = truncated_fix(est_xy[axis], est_var[axis], lo, hi)
+            xy[axis] = z
             cov[axis, :] = cov[:, axis] = 0.0
-            cov[axis, axis] = OPEN_AXIS_VAR_M2
+            cov[axis, axis] = var
             opened = True
     if not opened:
         return fix
     return CellFix(xy=xy, cov=cov, cell=fix.cell, p_local=fix.p_local)
+
+
+def _phi(u: float) -> float:
+    return math.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)
+
+
+def _cdf(u: float) -> float:
+    return 0.5 * (1.0 + math.erf(u / math.sqrt(2.0)))
+
+
+def truncated_fix(mu: float, var: float, lo: float, hi: float) -> tuple[float, float]:
+    """The measurement (z, R) along one axis whose Kalman update turns the estimate
+    N(``mu``, ``var``) into the moments of that Gaussian truncated to [``lo``, ``hi``] (m).
+
+    The constraint "the robot is in this interval" as an update (moment matching, as in
+    Simon's truncated Kalman filter): with (m, v) the truncated mean and variance,
+    R = v·var / (var − v) and z = mu + (m − mu)·(var + R) / var. An estimate the interval
+    barely trims gives (mu, OPEN_AXIS_VAR_M2): no pull. One far outside it is put at the
+    nearer end with the variance of a uniform over a tenth of the interval.
+    """
+    sd = math.sqrt(max(var, 1e-12))
+    a, b = (lo - mu) / sd, (hi - mu) / sd
+    mass = _cdf(b) - _cdf(a)
+    if mass < 1e-9:  # all of the estimate's mass lies beyond one end
+        end = lo if mu < lo else hi
+        return end, ((hi - lo) / 10.0) ** 2 / 12.0
+    pa, pb = _phi(a), _phi(b)
+    shift = (pa - pb) / mass
+    term_a = a * pa if math.isfinite(a) else 0.0
+    term_b = b * pb if math.isfinite(b) else 0.0
+    v = var * max(1.0 + (term_a - term_b) / mass - shift * shift, 1e-9)
+    if v >= var * (1.0 - 1e-3):
+        return mu, OPEN_AXIS_VAR_M2
+    r = v * var / (var - v)
+    m_t = mu + sd * shift
+    return mu + (m_t - mu) * (var + r) / var, r

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from robotd.config import load_config
 from robotd.config.schema import Config
 from robotd.field import CELL_M, Grid
 from robotd.fusion import PoseEkf
-from robotd.fusion.vision import OPEN_AXIS_VAR_M2, CellFixer, open_at_grid_edge
+from robotd.fusion.vision import OPEN_AXIS_VAR_M2, CellFixer, open_at_grid_edge, truncated_fix
 from robotd.vision.estimate import ProbabilityToPosition
 
 GRID = Grid()
@@ -86,14 +88,21 @@ def test_a_fix_at_the_grid_edge_says_nothing_about_how_far_out() -> None:
     np.testing.assert_allclose(both.cov, np.eye(2) * OPEN_AXIS_VAR_M2)
 
 
-def _edge_run(start_x: float, *overrides: str) -> tuple[PoseEkf, float, float]:
+def _edge_run(
+    start_x: float, *overrides: str, x_sigma: float | None = None
+) -> tuple[PoseEkf, float, float]:
     """A standing robot at ``start_x`` in row 4, 0.2 m off the row's centre, given ten
     certain fixes of that row's outer +x cell; (filter, x, y) after."""
     ekf = PoseEkf.from_config(load_config(None, overrides=list(overrides)))
     edge = 4 * GRID.cols + GRID.cols - 1
     _cx, cy = GRID.cell_center(edge)
     ekf.set_pose(0, start_x, cy + 0.2, 0.0)
+    ekf._kf.P[1, 1] = 0.3**2  # unsure along the row, sure along x (unless x_sigma)
+    if x_sigma is not None:
+        ekf._kf.P[0, 0] = x_sigma**2
     for k in range(1, 11):
+        for j in range(10):  # the wheels say it stands (100 Hz)
+            ekf.update_odometry(k * 100_000_000 - 90_000_000 + j * 10_000_000, 0.0, 0.0, 0.0)
         ekf.update_cnn(k * 100_000_000, probs_with({edge: 1.0}))
     e = ekf.estimate()
     return ekf, e.x, e.y - cy
@@ -106,7 +115,50 @@ def test_ekf_keeps_a_robot_beyond_the_outer_cells_where_it_is() -> None:
     assert x == pytest.approx(cx + 0.25, abs=0.01)  # not pulled in
     assert dy < 0.1  # the other axis still corrected
     assert ekf.stats.edge_opened == 10 and ekf.stats.accepted["cnn"] == 10
-    _ekf, x_old, _dy = _edge_run(cx + 0.25, "fusion.vision_open_edges=false")
+    _ekf, x_old, _dy = _edge_run(cx + 0.25, "fusion.vision_open_edges=false", x_sigma=0.3)
     assert x_old < cx + 0.15  # the old way: dragged towards the cell's centre
-    _ekf, x_in, _dy = _edge_run(cx - 0.25)  # inside the cell's centre: pulled out to it
+    _ekf, x_in, _dy = _edge_run(cx - 0.25, x_sigma=0.3)  # inside the centre: pulled out to it
     assert x_in > cx - 0.15
+
+
+def test_truncated_fix_matches_the_truncated_gaussian_moments() -> None:
+    rng = np.random.default_rng(5)
+    for mu, var, lo, hi in (
+        (6.95, 1.6**2, 6.0, 7.125),
+        (6.5, 0.3**2, 6.0, 7.125),
+        (-0.5, 0.5, -0.375, 0.75),
+    ):
+        z, r = truncated_fix(mu, var, lo, hi)
+        post_var = var * r / (var + r)  # the Kalman update of N(mu, var) by (z, r)
+        post_mu = mu + var / (var + r) * (z - mu)
+        s = rng.normal(mu, math.sqrt(var), 400_000)
+        s = s[(s >= lo) & (s <= hi)]
+        assert post_mu == pytest.approx(float(s.mean()), abs=0.01)
+        assert math.sqrt(post_var) == pytest.approx(float(s.std()), rel=0.03)
+    # a confident estimate inside: no pull; one wholly beyond: put at the end
+    assert truncated_fix(6.5, 0.02**2, 6.0, 7.125) == (6.5, OPEN_AXIS_VAR_M2)
+    z, r = truncated_fix(9.0, 0.01**2, 6.0, 7.125)
+    assert z == 7.125 and r < 0.01
+
+
+def test_a_lost_estimate_at_the_grid_edge_is_held_to_the_carpet() -> None:
+    """A fix of the outer +x cell while the filter, lost along x (std 1.5 m), puts the robot
+    0.45 m beyond the cell's centre (just short of the off-grid cut-off): the carpet bounds it (the interval's middle), where the open
+    axis alone would have left it running."""
+    edge = 4 * GRID.cols + GRID.cols - 1
+    cx, cy = GRID.cell_center(edge)
+    for truncate, near in (("true", True), ("false", False)):
+        ekf = PoseEkf.from_config(
+            load_config(None, overrides=[f"fusion.vision_edge_truncate={truncate}"])
+        )
+        ekf.set_pose(0, cx + 0.45, cy, 0.0)
+        ekf._kf.P[0, 0] = 1.5**2
+        ekf.update_cnn(1_000_000, probs_with({edge: 1.0}))
+        x = ekf.estimate().x
+        assert ekf.carpet_limits is not None
+        lo, hi = GRID.width_m - GRID.cell_m, ekf.carpet_limits[0][1]
+        if near:
+            assert lo < x < cx + 0.45 - 0.1  # pulled into the interval, towards its middle
+            assert x == pytest.approx((lo + hi) / 2, abs=0.1)
+        else:
+            assert x == pytest.approx(cx + 0.45, abs=0.01)
