@@ -262,8 +262,10 @@ class FusionSection:
     vision_open_edges: bool = opt(
         True, doc="at the grid's edge a CNN fix says nothing about how far out: one axis only"
     )
+    # Off: an A/B on 25 seeds was mixed (10805 0.496 -> 0.313 m of max error, but 10807
+    # 0.226 -> 0.408 and 10605 0.248 -> 0.378; docs/FUSION.md "At the edge of the cell grid").
     vision_edge_truncate: bool = opt(
-        True,
+        False,
         doc="at the grid's edge the opened axis is bounded by the carpet (truncated Gaussian)",
     )
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
