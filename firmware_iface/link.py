@@ -238,6 +238,10 @@ class McuLink:
                 log.warning("MCU link %s: %s; retrying in %.2f s", self.port, err, backoff)
             finally:
                 self._connected.clear()
+                if not self._closed:
+                    # Down from here on, before the port's close is awaited: a send meanwhile
+                    # must not be told the link "is connected" (a loaded test run saw that).
+                    self.stats.state = LinkState.BACKOFF
                 await self._drop_transport()
             if self._closed:
                 return
