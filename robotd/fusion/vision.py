@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
@@ -81,6 +82,7 @@ class CellFixer:
 
 # Variance (m²) of a fix along an axis it says nothing about: 10 m std, no pull at all.
 OPEN_AXIS_VAR_M2 = 100.0
+_UNIT = NormalDist()  # the standard normal's pdf and cdf
 
 
 def open_at_grid_edge(
@@ -133,14 +135,6 @@ def open_at_grid_edge(
     return CellFix(xy=xy, cov=cov, cell=fix.cell, p_local=fix.p_local)
 
 
-def _phi(u: float) -> float:
-    return math.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)
-
-
-def _cdf(u: float) -> float:
-    return 0.5 * (1.0 + math.erf(u / math.sqrt(2.0)))
-
-
 def truncated_fix(mu: float, var: float, lo: float, hi: float) -> tuple[float, float]:
     """The measurement (z, R) along one axis whose Kalman update turns the estimate
     N(``mu``, ``var``) into the moments of that Gaussian truncated to [``lo``, ``hi``] (m).
@@ -153,15 +147,13 @@ def truncated_fix(mu: float, var: float, lo: float, hi: float) -> tuple[float, f
     """
     sd = math.sqrt(max(var, 1e-12))
     a, b = (lo - mu) / sd, (hi - mu) / sd
-    mass = _cdf(b) - _cdf(a)
+    mass = _UNIT.cdf(b) - _UNIT.cdf(a)
     if mass < 1e-9:  # all of the estimate's mass lies beyond one end
         end = lo if mu < lo else hi
         return end, ((hi - lo) / 10.0) ** 2 / 12.0
-    pa, pb = _phi(a), _phi(b)
+    pa, pb = _UNIT.pdf(a), _UNIT.pdf(b)
     shift = (pa - pb) / mass
-    term_a = a * pa if math.isfinite(a) else 0.0
-    term_b = b * pb if math.isfinite(b) else 0.0
-    v = var * max(1.0 + (term_a - term_b) / mass - shift * shift, 1e-9)
+    v = var * max(1.0 + (a * pa - b * pb) / mass - shift * shift, 1e-9)
     if v >= var * (1.0 - 1e-3):
         return mu, OPEN_AXIS_VAR_M2
     r = v * var / (var - v)

@@ -152,7 +152,7 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             assert len(spy.errors) >= 3
             at_fixes = (
                 f"{spy.errors} (m, deg); physics lag max {d.sim.physics_lag_max_s:.3f} s, "
-                + (f"frames that waited for the physics {d.sim.frames_waited}")
+                f"frames that waited for the physics {d.sim.frames_waited}"
             )
             assert max(e for e, _ in spy.errors) < 0.02, at_fixes
             assert max(h for _, h in spy.errors) < 0.5, at_fixes

@@ -87,11 +87,13 @@ def test_a_push_at_the_rail_adds_the_expected_unmeasured_part_along_the_clipped_
 
 def test_driving_into_something_adds_no_unmeasured_part() -> None:
     """Driving forward into a standing robot, the backward reading clipped: the robot stops
-    (the inelastic rule), it does not bounce back by the prior's mean."""
+    (the inelastic rule), it does not bounce back by the prior's mean. At 0.9 m/s the
+    rail's 0.785 m/s leaves it moving forward, and the prior's 0.16 m/s added anyway would
+    turn that into a bounce the inelastic rule keeps."""
     ekf = PoseEkf.from_config(load_config(env={}, overrides=["fusion.bump_excess_m_s=0.2"]))
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
-    k = _drive(ekf, 1, 400, 1.0, PlanarAccel(0.0, 0.0))
-    _drive(ekf, k, 1, 1.0, PlanarAccel(0.0, -157.0, saturated=True, rail_y=True))
+    k = _drive(ekf, 1, 400, 0.9, PlanarAccel(0.0, 0.0))
+    _drive(ekf, k, 1, 0.9, PlanarAccel(0.0, -157.0, saturated=True, rail_y=True))
     assert ekf.state[4] == pytest.approx(0.0, abs=1e-6)
 
 
