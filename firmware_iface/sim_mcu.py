@@ -20,6 +20,7 @@ as fast as the kernel copies them) and modem lines (no DTR auto-reset).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import random
 import select
@@ -181,10 +182,29 @@ class SimulatedMcu:
 
     @property
     def wheel_speeds_rad_s(self) -> tuple[float, ...]:
-        """Actual motor speeds now (rad/s, wheels 0-3): what World.step wants."""
+        """Actual motor speeds now (rad/s, wheels 0-3)."""
         with self._lock:
-            self.model.advance(self._clock())  # a reader between thread wakes sees now
+            self._advance_to_now()
             return tuple(self.model.omega)
+
+    @property
+    def wheel_angles_rad(self) -> tuple[float, ...]:
+        """How far each wheel has turned since boot now (rad, wheels 0-3, not wrapped): the
+        encoders' count before quantisation, so a world stepped by its differences moves
+        the wheels exactly as far as ODOMETRY says they went."""
+        with self._lock:
+            self._advance_to_now()
+            k = self.model.ticks_per_rev / (2 * math.pi)
+            return tuple(p / k for p in self.model.pos_ticks)
+
+    def _advance_to_now(self) -> None:
+        """Run the model to now for a reader between the thread's wakes; the telemetry that
+        fell due is queued for the thread to send (dropping it lost ~6% of ODOMETRY frames
+        to a 500 Hz physics reader)."""
+        due = self.model.advance(self._clock())
+        if due:
+            self._pending += due
+            self._wake()
 
     @property
     def ticks(self) -> tuple[int, int, int, int]:

@@ -268,3 +268,26 @@ def test_sim_mcu_start_close_idempotent(tmp_path):
     assert not path.exists() and not mcu.running
     with pytest.raises(RuntimeError, match="closed"):
         mcu.start()
+
+
+async def test_a_reader_advancing_the_model_does_not_swallow_telemetry() -> None:
+    """The world's physics thread reads the motor speeds at 500 Hz, which runs the model to
+    now between the MCU thread's wakes; the telemetry that falls due then is still sent
+    (it was dropped: ~6% of ODOMETRY frames with a 500 Hz reader)."""
+    now = [time.monotonic()]
+    async with linked(clock=lambda: now[0]) as (mcu, link):
+        period_s = mcu.model.config.odometry_period_ms / 1000
+        drained = time.monotonic() + 0.3  # what fell due before the clock stopped
+        with contextlib.suppress(TimeoutError):
+            while (left := drained - time.monotonic()) > 0:
+                await link.recv(left)
+        readings = 20
+        for _ in range(readings):
+            now[0] += period_s * 1.01
+            _ = mcu.wheel_speeds_rad_s  # the reader runs the model past the due time
+        seen = 0
+        with contextlib.suppress(TimeoutError):
+            while seen < readings:
+                await next_of(link, m.Odometry, timeout_s=1.0)
+                seen += 1
+        assert seen == readings
