@@ -51,6 +51,9 @@ EXTRAPOLATE_MAX_S: Final = 0.02  # a render-ahead camera asks for a pose <= ~10 
 # camera sees the world at its exposure, so a frame must not show an older pose under a
 # newer stamp (0.53 degrees of heading at a marker fix in a loaded test run).
 FRAME_WAIT_MAX_S: Final = 0.2
+# A physics thread that wakes late steps the missed time in physics-period steps; beyond
+# this many (2 s) the steps lengthen rather than the catch-up taking ever longer.
+CATCH_UP_MAX_STEPS: Final = 1000
 
 
 class SimHardware(Protocol):
@@ -172,6 +175,7 @@ class SimRobot:
         self.steps = 0
         self.frames_rendered = 0
         self.physics_lag_max_s = 0.0
+        self.catch_up_max_s = 0.0  # the longest interval the physics stepped in several steps
         self._poses: deque[tuple[int, float, float, float]] = deque(
             maxlen=int(PHYSICS_RATE_HZ * POSE_HISTORY_S)
         )
@@ -220,22 +224,39 @@ class SimRobot:
     def _physics(self) -> None:
         period = 1.0 / PHYSICS_RATE_HZ
         last = time.monotonic()
+        angles = np.asarray(self.mcu.wheel_angles_rad, dtype=np.float64)
         next_t = last + period
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
             if delay > 0 and self._stop.wait(delay):
                 break
             now = time.monotonic()
-            dt = min(now - last, 0.05)  # a stalled thread must not teleport the robot
             self.physics_lag_max_s = max(self.physics_lag_max_s, now - next_t)
-            last = now
             next_t = max(next_t + period, now)
-            wheels = np.asarray(self.mcu.wheel_speeds_rad_s, dtype=np.float64)
+            # The wheels' mean speed over the interval from the MCU's encoders: after a stall
+            # the world moves as far as the encoders counted (motors stopped by the watchdog
+            # meanwhile included), not the speed at wake-up held for a clamped step.
+            new_angles = np.asarray(self.mcu.wheel_angles_rad, dtype=np.float64)
+            gap = now - last
+            if gap > 0:
+                self._step_world(last, gap, (new_angles - angles) / gap)
+            last, angles = now, new_angles
+
+    def _step_world(self, t0: float, gap: float, wheels: np.ndarray) -> None:
+        """Advance the world from monotonic ``t0`` by ``gap`` s at mean wheel speeds
+        ``wheels`` (rad/s): in steps of about the physics period, so a stalled thread
+        catches up as the world would have moved, not in one leap through walls and robots
+        (at most CATCH_UP_MAX_STEPS steps: beyond that the steps grow longer)."""
+        n = min(CATCH_UP_MAX_STEPS, max(1, round(gap * PHYSICS_RATE_HZ)))
+        dt = gap / n
+        self.catch_up_max_s = max(self.catch_up_max_s, gap if n > 1 else 0.0)
+        for k in range(1, n + 1):
+            t_ns = int((t0 + k * dt) * 1e9)
             with self._lock:
                 self.world.step(dt, wheels)
                 _vx, _vy, omega = self.world.velocity
                 x, y, th = self.world.pose
-                self._poses.append((int(now * 1e9), float(x), float(y), float(th)))
+                self._poses.append((t_ns, float(x), float(y), float(th)))
                 mvx, mvy = self.world.moved_velocity
                 if self._state_out is not None:
                     self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
