@@ -15,7 +15,10 @@ WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
 - ``daemon_cpu_pct``: CPU of the daemon's own threads (event loop, IMU driver, inference
   executor less the time inside onnxruntime, default executor) as % of one core (target
   <= 60); the simulator's threads (renderer = the camera, physics, MCU) are left out;
-- ``rss_mb``: the whole process's resident memory, simulator included (target <= 300).
+- ``rss_mb``: the whole process's resident memory, simulator included (target <= 300);
+- ``gc_full_ms``: a full cyclic-GC collection in the daemon's process as it runs (its
+  start-up heap frozen), against ``gc_full_unfrozen_ms`` with that heap collectable: the
+  pause stops every thread, so it must stay well under the MCU's 200 ms watchdog.
 
 The stage's timing is the run itself (one call), in a fresh interpreter (the suite's own
 process carries the earlier stages' libraries and threads). The other stages time one control tick,
@@ -42,6 +45,7 @@ from robotd.daemon.health import LatencyStats
 WARMUP_S: Final = 4.0  # calibration, model load, the first frames
 RUN_S: Final = 12.0
 UNIT_RT_PRIORITY: Final = 10  # systemd/robotd.service CPUSchedulingPriority=
+GC_REPEATS: Final = 5  # full collections timed per variant (median)
 KEEP_ALL: Final = 1_000_000  # latency windows large enough to keep every sample
 # Left out of the daemon's CPU: the camera's grab thread only waits for the simulator
 # process's render here (a real V4L2 grab would decode MJPG in it: see the report).
@@ -168,8 +172,36 @@ async def _realtime_run(
         out[f"{key}_p50_ms"] = summary["p50"] if summary["n"] else None
         out[f"{key}_p99_ms"] = summary["p99"] if summary["n"] else None
     out["periodic_pose_rate_hz"] = (daemon.pose_loop.ticks - ticks0) / elapsed
+    out.update(gc_pauses())
     daemon.request_stop("benchmark over")
     await task
+    return out
+
+
+def gc_pauses(repeats: int = GC_REPEATS) -> dict[str, Any]:
+    """The cyclic garbage collector's full-collection pause in this process (ms, median of
+    ``repeats``): as the daemon leaves it (its start-up heap frozen, robotd.daemon.service)
+    and with that heap handed back, then frozen again. Every thread waits for the GIL
+    meanwhile, the event loop, the MCU link and the IMU driver included."""
+    import gc
+    import statistics
+
+    def full_ms() -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            gc.collect()
+            times.append((time.perf_counter() - t0) * 1e3)
+        return statistics.median(times)
+
+    out: dict[str, Any] = {"gc_frozen_objects": gc.get_freeze_count()}
+    out["gc_full_ms"] = full_ms()
+    out["gc_tracked_objects"] = len(gc.get_objects())
+    frozen = gc.get_freeze_count() > 0
+    gc.unfreeze()
+    out["gc_full_unfrozen_ms"] = full_ms()
+    if frozen:
+        gc.freeze()
     return out
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import signal
@@ -120,6 +121,7 @@ class Daemon:
         self._stop = asyncio.Event()
         self.stop_reason: str | None = None
         self._old_switch: float | None = None
+        self._gc_frozen = False
         self._last_status = ""
         self._failed_at: dict[str, int] = {}
         pin = cfg.control.pin_loop
@@ -160,6 +162,7 @@ class Daemon:
         sup.start("commands", self._command_task, component="commands")
         if self.pinning is not None:
             self.pinning.apply()  # the tasks' threads exist now; later ones: the health task
+        self._freeze_heap()
         self.health.component("daemon").ok()
         self.ready.set()
         self.notifier.ready(self.health.status_line())
@@ -167,6 +170,15 @@ class Daemon:
             "robotd serving",
             extra={"fields": {"pub": self.pub.endpoint, "cmd": self.cmd.endpoint}},
         )
+
+    def _freeze_heap(self) -> None:
+        """Move every object made while starting (modules, models, the sim's scene) out of
+        the cyclic garbage collector's reach: a full collection walks them all and holds
+        the GIL, every thread stopped, for 80-240 ms in the sim daemon (~87k objects;
+        1.5-17 ms frozen, docs/DAEMON.md), longer than the MCU's 200 ms watchdog."""
+        gc.collect()
+        gc.freeze()
+        self._gc_frozen = True
 
     def request_stop(self, reason: str = "requested") -> None:
         """Ask :meth:`run` to stop (callable from signal handlers; idempotent)."""
@@ -220,6 +232,9 @@ class Daemon:
         if self._old_switch is not None:
             sys.setswitchinterval(self._old_switch)
             self._old_switch = None
+        if self._gc_frozen:
+            gc.unfreeze()  # a process that goes on (a test run) may collect them again
+            self._gc_frozen = False
         self.notifier.close()
         log.info("robotd stopped", extra={"fields": {"reason": self.stop_reason or "stop"}})
 
