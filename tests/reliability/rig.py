@@ -124,17 +124,22 @@ class HostStalls:
     SAMPLE_S = 0.02
     STALL_S = 0.15
     stalls: list[tuple[float, float, float]] = field(default_factory=list)  # (t, gap, waited)
+    # Gaps the host did not explain, for the failure messages: (t, gap, waited, process
+    # CPU s meanwhile: ~gap when a thread of ours held the GIL, e.g. a full GC pass).
+    unexplained: list[tuple[float, float, float, float]] = field(default_factory=list)
 
     async def run(self) -> None:
         tid = threading.get_native_id()
-        last_t, last_wait = time.monotonic(), run_delay_s(tid)
+        last_t, last_wait, last_cpu = time.monotonic(), run_delay_s(tid), time.process_time()
         while True:
             await asyncio.sleep(self.SAMPLE_S)
-            t, wait = time.monotonic(), run_delay_s(tid)
+            t, wait, cpu = time.monotonic(), run_delay_s(tid), time.process_time()
             gap, waited = t - last_t, wait - last_wait
             if gap > self.STALL_S and waited > 0.5 * (gap - self.SAMPLE_S):
                 self.stalls.append((t, gap, waited))
-            last_t, last_wait = t, wait
+            elif gap > self.STALL_S:
+                self.unexplained.append((t, gap, waited, cpu - last_cpu))
+            last_t, last_wait, last_cpu = t, wait, cpu
 
     def longest_s(self, since: float = 0.0) -> float:
         """The longest host stall after ``since`` (monotonic s), 0 if none."""

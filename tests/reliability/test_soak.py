@@ -122,6 +122,7 @@ async def test_soak_daemon_realtime(tmp_path: Path, cnn_model: Path) -> None:
         "tasks_end": end_tasks, "watchdog_max_gap_s": wd_gap, "mcu_watchdog_trips": mcu_trips,
         "goals_reached": goals, "restarts": restarts, "poses": poses,
         "host_stalls": host_stalls, "loadavg": os.getloadavg(),
+        "unexplained_gaps": [tuple(round(v, 2) for v in g[1:]) for g in rig.host.unexplained],
     }  # fmt: skip
     _save("soak_daemon", figures)
     print(f"\ndaemon soak: {json.dumps({k: v for k, v in figures.items() if k != 'samples'})}")
