@@ -150,6 +150,7 @@ class Daemon:
             await self.sim.start()
         await self.vision.check_model()  # a missing model degrades health, never stops us
         await self.markers.check_map()  # likewise a missing or invalid marker map
+        self._freeze_heap()  # before the tasks run: its one full pass starves none of them
         sup = self.supervisor
         sup.start("mcu", self.mcu.run)
         sup.start("imu", self.imu.run)
@@ -162,7 +163,6 @@ class Daemon:
         sup.start("commands", self._command_task, component="commands")
         if self.pinning is not None:
             self.pinning.apply()  # the tasks' threads exist now; later ones: the health task
-        self._freeze_heap()
         self.health.component("daemon").ok()
         self.ready.set()
         self.notifier.ready(self.health.status_line())
