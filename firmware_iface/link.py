@@ -154,7 +154,8 @@ class McuLink:
     async def wait_connected(self, timeout_s: float) -> m.Identity:
         """Wait for the handshake; returns the MCU's IDENTITY or raises LinkDownError."""
         try:
-            await asyncio.wait_for(self._connected.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._connected.wait()
         except TimeoutError as err:
             raise LinkDownError(
                 f"MCU on {self.port} not connected within {timeout_s:.2f} s "
@@ -314,12 +315,14 @@ class McuLink:
     ) -> m.Message:
         with self._replies.expect(reply, key) as fut:
             self._write(msg)
-            return await asyncio.wait_for(fut, timeout_s or self.handshake_timeout_s)
+            async with asyncio.timeout(timeout_s or self.handshake_timeout_s):
+                return await fut
 
     async def _connected_loop(self, proto: LinkProtocol) -> None:
         while not proto.lost.is_set():
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(proto.lost.wait(), self.heartbeat_period_s)
+                async with asyncio.timeout(self.heartbeat_period_s):
+                    await proto.lost.wait()
             if proto.lost.is_set():
                 break
             silent_s = (time.monotonic_ns() - self._last_rx_ns) / 1e9
@@ -352,7 +355,8 @@ class McuLink:
         if proto is not None:
             # The transport closes the port in an executor: wait so no task outlives us.
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(proto.lost.wait(), CLOSE_WAIT_S)
+                async with asyncio.timeout(CLOSE_WAIT_S):
+                    await proto.lost.wait()
 
     # --- callbacks from the transport (on the loop, must not block) -------------------
 

@@ -43,7 +43,8 @@ class RxQueue:
 
     async def get(self, timeout_s: float | None = None) -> m.Message:
         """The next message. Raises TimeoutError, or LinkDownError once closed."""
-        msg = await asyncio.wait_for(self._queue.get(), timeout_s)
+        async with asyncio.timeout(timeout_s):  # wait_for loses a cancel on Python 3.11
+            msg = await self._queue.get()
         if msg is None:
             self._queue.put_nowait(None)  # keep waking other consumers
             raise LinkDownError("MCU link closed")

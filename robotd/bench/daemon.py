@@ -117,7 +117,8 @@ async def _realtime_run(
     policy = "normal" if rt_priority is None else _set_fifo(rt_priority)
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim)
     task = asyncio.create_task(daemon.run(signals=False))
-    await asyncio.wait_for(daemon.ready.wait(), 30.0)
+    async with asyncio.timeout(30.0):
+        await daemon.ready.wait()
     await asyncio.sleep(warmup_s)
     # From here on every sample is kept (the health windows hold only the last 512).
     vision = daemon.health.component("vision")

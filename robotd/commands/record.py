@@ -100,7 +100,8 @@ async def record(
     async def labels() -> None:
         while not stop.is_set():
             try:
-                parts = await asyncio.wait_for(sub.recv_multipart(), 0.2)
+                async with asyncio.timeout(0.2):
+                    parts = await sub.recv_multipart()
             except TimeoutError:
                 continue
             if len(parts) != 2 or parts[0] != topic.encode():

@@ -112,4 +112,5 @@ class RateLoop:
         self._waiters.append(fut)
         self.deferrals += 1
         with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(fut, 2 * self.period_ns / 1e9)
+            async with asyncio.timeout(2 * self.period_ns / 1e9):
+                await fut

@@ -202,7 +202,8 @@ class Daemon:
                 await self._stop.wait()
             else:
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._stop.wait(), duration_s)
+                    async with asyncio.timeout(duration_s):
+                        await self._stop.wait()
         finally:
             await self.stop()
             for sig in installed:

@@ -95,7 +95,8 @@ class CommandClient:
                 sock.connect(self.endpoint)
                 await sock.send(json.dumps(cmd).encode("utf-8"))
                 try:
-                    raw = await asyncio.wait_for(sock.recv(), self.timeout_s)
+                    async with asyncio.timeout(self.timeout_s):
+                        raw = await sock.recv()
                 except TimeoutError:
                     raise RobotUnreachableError(
                         f"no reply from {self.endpoint} within {self.timeout_s:g} s to "

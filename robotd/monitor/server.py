@@ -297,7 +297,8 @@ class MonitorServer:
         if ws.closed:
             return
         try:
-            await asyncio.wait_for(ws.send_str(_dumps(obj)), SEND_TIMEOUT_S)
+            async with asyncio.timeout(SEND_TIMEOUT_S):
+                await ws.send_str(_dumps(obj))
         except (TimeoutError, ConnectionError, RuntimeError) as err:
             log.info("dropping a page that cannot keep up: %r", err)
             self._clients.discard(ws)

@@ -199,7 +199,8 @@ async def request(
         sock.connect(endpoint)
         data = command if isinstance(command, bytes) else json.dumps(command).encode("utf-8")
         await sock.send(data)
-        raw = await asyncio.wait_for(sock.recv(), timeout_s)
+        async with asyncio.timeout(timeout_s):
+            raw = await sock.recv()
     finally:
         sock.close(linger=LINGER_MS)
     reply: dict[str, Any] = json.loads(raw)

@@ -49,7 +49,8 @@ class Notifier:
     async def wait_for(self, fut: asyncio.Future[None], timeout_s: float | None) -> bool:
         """Await a future from :meth:`waiter`; False on timeout (the waiter is dropped)."""
         try:
-            await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await asyncio.shield(fut)
             return True
         except TimeoutError:
             self._discard(fut)
