@@ -150,9 +150,12 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             assert math.hypot(tx - goal[0], ty - goal[1]) < 0.05
             # the filter at each fix's capture time against the world at that time
             assert len(spy.errors) >= 3
+            st = d.ekf.stats
             at_fixes = (
                 f"{spy.errors} (m, deg); physics lag max {d.sim.physics_lag_max_s:.3f} s, "
-                f"frames that waited for the physics {d.sim.frames_waited}"
+                f"caught up {d.sim.catch_up_max_s:.3f} s, frames that waited for the physics "
+                f"{d.sim.frames_waited}; filter hits {st.hits}, bumps {st.bumps}, skids "
+                f"{st.skids}, slip episodes {st.slip_events}, odometry skipped {st.odo_skipped}"
             )
             assert max(e for e, _ in spy.errors) < 0.02, at_fixes
             assert max(h for _, h in spy.errors) < 0.5, at_fixes
@@ -164,7 +167,6 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             # with the filter right at every fix, not traced yet (issue 7's note, session 7).
             assert len(lagged) >= 10
             over = sorted(((e, a) for e, a in lagged if e > 0.05 + 3.0 * a * a), reverse=True)
-            st = d.ekf.stats
             why = f"over the bound: {over} (error m, age s) of {len(lagged)}; physics lag max " + (
                 f"{d.sim.physics_lag_max_s:.3f} s; filter hits {st.hits}, bumps {st.bumps}, "
                 f"skids {st.skids}, slip episodes {st.slip_events}, odometry skipped "
