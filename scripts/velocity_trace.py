@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/velocity_trace.py 10401 174.4 176.6 [section.key=value ...]
 
-Runs the 300 s simulated match of that seed (robotd.sim.match) and prints, every 40 ms of
+Runs the 300 s simulated match of that seed (robotd.sim.match) and prints, every 20 ms of
 the window [T0, T1] (match seconds): the position error (m), the world's moved velocity
 (contacts included), the filter's velocity, the wheels' velocity through eq. 3-5 (all
 m/s, field frame), whether a slip episode is on and the count of clipped bumps so far.

@@ -176,8 +176,10 @@ class SimRobotProcess:
             self._last_truth = tuple(float(v) for v in state)
         return self._last_truth
 
-    def _chip_truth(self) -> tuple[float, float, float, float]:
-        """(θ, ω, moved vx, vy) from one read of the shared state, for the fake MPU6050."""
+    def _chip_truth(self, t_ns: int) -> tuple[float, float, float, float]:
+        """(θ, ω, moved vx, vy) from one read of the shared state, for the fake MPU6050: the
+        child's newest step whatever ``t_ns`` (no history crosses the process boundary; the
+        child's physics does not stall with the daemon's process, the chip's catch-up does)."""
         t = self._truth()
         return (t[2], t[3], t[5], t[6])
 

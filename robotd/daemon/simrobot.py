@@ -109,11 +109,12 @@ ChipTruth = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
 def chip_motion(
-    z_sign: int, read: Callable[[], tuple[float, float, float, float]]
+    z_sign: int, read: Callable[[int], tuple[float, float, float, float]]
 ) -> Callable[[int], ChipTruth]:
     """The fake MPU6050's motion function for a world that runs in real time.
 
-    ``read()`` gives the world's latest (θ rad, ω rad/s CCW, moved vx, vy m/s field frame);
+    ``read(t_ns)`` gives the world's (θ rad, ω rad/s CCW, moved vx, vy m/s field frame) at
+    monotonic ``t_ns`` (the chip makes up the samples it owes after a stall for past times);
     at each sample time the chip gets the turn rate and the acceleration the body felt
     since the previous sample (contacts included, robotd.sim.match_sensors.AccelSampler)
     plus gravity, in chip axes (``imu.z_sign``'s mounting).
@@ -124,7 +125,7 @@ def chip_motion(
     accel = AccelSampler()
 
     def motion(t_ns: int) -> ChipTruth:
-        th, omega, vx, vy = read()
+        th, omega, vx, vy = read(t_ns)
         ax, ay = accel(t_ns, vx, vy, th)
         return ((0.0, 0.0, -z_sign * omega), chip_specific_force(ax, ay, z_sign))
 
@@ -150,8 +151,13 @@ class SimRobot:
         self.seed = cfg.sim.seed if seed is None else seed
         self.world = World(cfg, self.seed)
         self.imu_bus = FakeMPU6050(self.seed, address=cfg.imu.address)
-        self._motion = (0.0, 0.0, 0.0, 0.0)  # θ, ω, moved vx, vy after the last physics step
-        self.imu_bus.set_motion_fn(chip_motion(cfg.imu.z_sign, lambda: self._motion))
+        # (t_ns, θ, ω, moved vx, vy) after each physics step: the chip's truth by time
+        self._motion: deque[tuple[int, float, float, float, float]] = deque(
+            maxlen=int(PHYSICS_RATE_HZ * POSE_HISTORY_S)
+        )
+        self._last_step: tuple[float, np.ndarray] | None = None  # (monotonic s, wheel rad)
+        self._chip_pulls = cfg.imu.backend != "mcu"
+        self.imu_bus.set_motion_fn(chip_motion(cfg.imu.z_sign, self._chip_truth))
         self.mcu = SimulatedMcu(
             ticks_per_rev=cfg.drive.ticks_per_rev,
             max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s,
@@ -223,9 +229,8 @@ class SimRobot:
 
     def _physics(self) -> None:
         period = 1.0 / PHYSICS_RATE_HZ
-        last = time.monotonic()
-        angles = np.asarray(self.mcu.wheel_angles_rad, dtype=np.float64)
-        next_t = last + period
+        next_t = time.monotonic() + period
+        self._advance_to_now()
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
             if delay > 0 and self._stop.wait(delay):
@@ -233,36 +238,76 @@ class SimRobot:
             now = time.monotonic()
             self.physics_lag_max_s = max(self.physics_lag_max_s, now - next_t)
             next_t = max(next_t + period, now)
-            # The wheels' mean speed over the interval from the MCU's encoders: after a stall
-            # the world moves as far as the encoders counted (motors stopped by the watchdog
-            # meanwhile included), not the speed at wake-up held for a clamped step.
-            new_angles = np.asarray(self.mcu.wheel_angles_rad, dtype=np.float64)
-            gap = now - last
-            if gap > 0:
-                self._step_world(last, gap, (new_angles - angles) / gap)
-            last, angles = now, new_angles
+            self._advance_to_now()
+
+    def _advance_to_now(self) -> None:
+        """Step the world from its newest step to now (the physics thread's tick, or the
+        fake chip wanting a time the thread has not reached: see :meth:`_chip_truth`).
+
+        The wheels turn at their mean speed over the interval from the MCU's encoders:
+        after a stall the world moves as far as the encoders counted (motors stopped by
+        the watchdog meanwhile included). The encoders are read before the world's lock
+        is taken, so the two locks are never held together.
+        """
+        angles = np.asarray(self.mcu.wheel_angles_rad, dtype=np.float64)
+        now = time.monotonic()
+        with self._stepped:
+            if self._last_step is None:
+                self._last_step = (now, angles)
+                return
+            t0, angles0 = self._last_step
+            gap = now - t0
+            if gap <= 0:  # another thread stepped past this reading already
+                return
+            self._last_step = (now, angles)
+            self._step_world(t0, gap, (angles - angles0) / gap)
+            self._stepped.notify_all()
 
     def _step_world(self, t0: float, gap: float, wheels: np.ndarray) -> None:
         """Advance the world from monotonic ``t0`` by ``gap`` s at mean wheel speeds
-        ``wheels`` (rad/s): in steps of about the physics period, so a stalled thread
-        catches up as the world would have moved, not in one leap through walls and robots
-        (at most CATCH_UP_MAX_STEPS steps: beyond that the steps grow longer)."""
+        ``wheels`` (rad/s), the world's lock held: in steps of about the physics period,
+        so a late step catches up as the world would have moved, not in one leap through
+        walls and robots (at most CATCH_UP_MAX_STEPS steps: beyond that they lengthen)."""
         n = min(CATCH_UP_MAX_STEPS, max(1, round(gap * PHYSICS_RATE_HZ)))
         dt = gap / n
         self.catch_up_max_s = max(self.catch_up_max_s, gap if n > 1 else 0.0)
         for k in range(1, n + 1):
             t_ns = int((t0 + k * dt) * 1e9)
-            with self._lock:
-                self.world.step(dt, wheels)
-                _vx, _vy, omega = self.world.velocity
-                x, y, th = self.world.pose
-                self._poses.append((t_ns, float(x), float(y), float(th)))
-                mvx, mvy = self.world.moved_velocity
-                if self._state_out is not None:
-                    self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
-                self._motion = (float(th), float(omega), mvx, mvy)
-                self._stepped.notify_all()
+            self.world.step(dt, wheels)
+            _vx, _vy, omega = self.world.velocity
+            x, y, th = self.world.pose
+            self._poses.append((t_ns, float(x), float(y), float(th)))
+            mvx, mvy = self.world.moved_velocity
+            if self._state_out is not None:
+                self._state_out[:] = (x, y, th, omega, self.world.t_s, mvx, mvy)
+            self._motion.append((t_ns, float(th), float(omega), mvx, mvy))
             self.steps += 1
+
+    def _chip_truth(self, t_ns: int) -> tuple[float, float, float, float]:
+        """(θ, ω, moved vx, vy) of the physics step covering ``t_ns``, for the fake MPU6050.
+
+        The chip makes up the samples it owes for past times when it is read (after a
+        stall of the reading thread, or of the physics thread); each must see the motion
+        of its own time, not the newest step's (a stalled physics thread's turn all in the
+        samples after it: 3-4 degrees of heading in a loaded markers test). A time past the
+        newest step steps the world to now first, unless the MCU relays the chip (it reads
+        it inside its own model's step, which the encoders' reading would re-enter).
+        """
+        with self._lock:
+            behind = not self._motion or t_ns > self._motion[-1][0]
+        if behind and self._chip_pulls:
+            self._advance_to_now()
+        with self._lock:
+            hist = self._motion
+            if not hist:
+                return (0.0, 0.0, 0.0, 0.0)
+            if t_ns >= hist[-1][0]:
+                entry = hist[-1]
+            else:
+                i = bisect.bisect_left(hist, (t_ns,))
+                entry = hist[min(i, len(hist) - 1)]
+        _t, th, omega, vx, vy = entry
+        return th, omega, vx, vy
 
     # --- the camera -----------------------------------------------------------------------
 

@@ -72,3 +72,36 @@ def test_a_frame_waits_for_the_physics_a_bounded_time() -> None:
     waited = time.monotonic() - t0
     assert 0.9 * FRAME_WAIT_MAX_S <= waited < 10 * FRAME_WAIT_MAX_S  # then it renders anyway
     assert x == pytest.approx(0.004 + 2.0 * EXTRAPOLATE_MAX_S)
+
+
+def test_the_chip_sees_the_motion_of_each_sample_time_not_the_newest_step() -> None:
+    """After a stall the fake MPU6050 makes up the samples it owes for past times: each
+    gets the physics step covering it (the turn rate and moved velocity of then)."""
+    ms = 1_000_000
+    robot = SimRobot(Config(), seed=0, render=False)
+    robot._motion.extend([(2 * ms, 0.0, 0.5, 0.1, 0.0), (4 * ms, 0.001, 1.5, 0.3, 0.0),
+                          (6 * ms, 0.004, 2.5, 0.5, 0.0)])  # fmt: skip
+    assert robot._chip_truth(3 * ms) == (0.001, 1.5, 0.3, 0.0)  # the step that covers it
+    assert robot._chip_truth(1 * ms) == (0.0, 0.5, 0.1, 0.0)  # before the history: oldest
+
+
+def test_a_chip_sample_past_the_newest_step_steps_the_world_to_it() -> None:
+    """No physics thread at all (a stalled one): the chip's samples still see the robot
+    turn, because reading one past the newest step steps the world to now."""
+    from firmware_iface import messages as m
+
+    robot = SimRobot(Config(), seed=0, render=False)
+    robot.mcu.start()  # the MCU's thread only
+    try:
+        wheels = robot.world.drive.wheel_speeds(0.0, 0.0, 2.0, robot.pose[2])  # 2 rad/s
+        w0, w1, w2, w3 = (float(w) for w in wheels)
+        turn = m.WheelSpeeds(wheel_rad_s=(w0, w1, w2, w3))
+        omega = 0.0
+        for _ in range(25):  # 0.5 s: the motors and the body are up to speed
+            robot.mcu.call(lambda model: model.handle(turn, time.monotonic()))
+            time.sleep(0.02)
+            _th, omega, _vx, _vy = robot._chip_truth(time.monotonic_ns())
+    finally:
+        robot.mcu.close()
+    assert robot.steps > 0
+    assert omega == pytest.approx(2.0 * (1 - 2 * robot.cfg.sim.slip_frac), rel=0.1)
