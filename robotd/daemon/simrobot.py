@@ -341,13 +341,18 @@ class SimRobot:
         return sim_camera(self.cfg, self.render)
 
     def _pose_for_frame(self, t_ns: int) -> tuple[float, float, float]:
-        """:meth:`pose_at` ``t_ns`` for a frame: first waits (at most FRAME_WAIT_MAX_S) until
-        the physics thread has come within EXTRAPOLATE_MAX_S of ``t_ns``, so that the pose
-        is not the extrapolation's cap but the world at the frame's stamp."""
+        """:meth:`pose_at` ``t_ns`` for a frame, the world at the frame's stamp: when the
+        physics is further than EXTRAPOLATE_MAX_S behind ``t_ns`` the world is stepped to
+        now first (as for the chip), and if that still does not reach it the frame waits
+        (at most FRAME_WAIT_MAX_S) for the physics thread. Counted in ``frames_waited``."""
         need_ns = t_ns - int(EXTRAPOLATE_MAX_S * 1e9)
+        with self._lock:
+            behind = bool(self._poses) and self._poses[-1][0] < need_ns
+        if behind:
+            self.frames_waited += 1
+            self._advance_to_now()
         with self._stepped:
             if self._poses and self._poses[-1][0] < need_ns and not self._stop.is_set():
-                self.frames_waited += 1
                 self._stepped.wait_for(
                     lambda: self._poses[-1][0] >= need_ns or self._stop.is_set(),
                     FRAME_WAIT_MAX_S,
