@@ -174,8 +174,9 @@ class Daemon:
     def _freeze_heap(self) -> None:
         """Move every object made while starting (modules, models, the sim's scene) out of
         the cyclic garbage collector's reach: a full collection walks them all and holds
-        the GIL, every thread stopped, for 80-240 ms in the sim daemon (~87k objects;
-        1.5-17 ms frozen, docs/DAEMON.md), longer than the MCU's 200 ms watchdog."""
+        the GIL, every thread stopped, for 76-83 ms in the daemon's process (~81k objects;
+        0.3-1.6 ms frozen: ``gc_full_ms`` of ``python -m robotd.bench.daemon``,
+        docs/STATUS.md), most of the MCU's 200 ms watchdog."""
         gc.collect()
         gc.freeze()
         self._gc_frozen = True

@@ -172,7 +172,7 @@ class SimRobot:
         self._pano: Any = None  # simpano.PanoramaCamera when the method uses markers
         self._lock = threading.Lock()
         self._stepped = threading.Condition(self._lock)  # notified after each physics step
-        self.frames_waited = 0  # frames that waited for the physics to reach their time
+        self.frames_waited = 0  # frames stamped past the newest step (stepped, or waited)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.camera_unplugged = False

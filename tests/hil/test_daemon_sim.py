@@ -86,7 +86,7 @@ async def test_without_a_model_health_says_why_and_poses_still_flow(no_model: Da
 async def test_the_start_up_heap_is_out_of_the_collectors_reach_while_serving(tmp_path) -> None:
     """A full cyclic-GC pass stops every thread; the daemon freezes what it built at start
     (tens of thousands of objects: modules, the sim's scene) so passes walk only what is
-    new, and hands it back when it stops (docs/STATUS.md: 77-83 ms -> 0.3-1.6 ms)."""
+    new, and hands it back when it stops (docs/STATUS.md: 76-83 ms -> 0.3-1.6 ms)."""
     gc.unfreeze()  # whatever an earlier test left frozen is not this daemon's doing
     async with _running(sim_config(f"vision.model={tmp_path / 'absent.onnx'}")) as d:
         assert d.ready.is_set()
