@@ -126,6 +126,7 @@ class SimulatedMcu:
         self._wake_r, self._wake_w = -1, -1
         self._closed = False
         self._pending: list[m.Message] = []
+        self._turned_before_boot = [0.0] * 4  # encoder counts (ticks) before the last reboot
 
     # --- lifecycle ------------------------------------------------------------------
 
@@ -189,13 +190,17 @@ class SimulatedMcu:
 
     @property
     def wheel_angles_rad(self) -> tuple[float, ...]:
-        """How far each wheel has turned since boot now (rad, wheels 0-3, not wrapped): the
+        """How far each wheel has turned since start now (rad, wheels 0-3, not wrapped): the
         encoders' count before quantisation, so a world stepped by its differences moves
-        the wheels exactly as far as ODOMETRY says they went."""
+        the wheels exactly as far as ODOMETRY says they went. A reboot restarts the count
+        but not the wheels: what they turned before it is kept."""
         with self._lock:
             self._advance_to_now()
             k = self.model.ticks_per_rev / (2 * math.pi)
-            return tuple(p / k for p in self.model.pos_ticks)
+            return tuple(
+                (a + p) / k
+                for a, p in zip(self._turned_before_boot, self.model.pos_ticks, strict=True)
+            )
 
     def _advance_to_now(self) -> None:
         """Run the model to now for a reader between the thread's wakes; the telemetry that
@@ -253,6 +258,10 @@ class SimulatedMcu:
             self.stats.resets += 1
             self._encoder = codec.FrameEncoder(version=self.protocol_version)
             self._decoder.reset()
+            self.model.advance(self._clock())  # what turned up to the reboot is kept below
+            self._turned_before_boot = [
+                a + p for a, p in zip(self._turned_before_boot, self.model.pos_ticks, strict=True)
+            ]
             self._pending += self.model.boot(self._clock(), m.ResetCause.EXTERNAL)
         self._wake()
 

@@ -291,3 +291,18 @@ async def test_a_reader_advancing_the_model_does_not_swallow_telemetry() -> None
                 await next_of(link, m.Odometry, timeout_s=1.0)
                 seen += 1
         assert seen == readings
+
+
+async def test_a_reboot_restarts_the_ticks_but_not_how_far_the_wheels_turned() -> None:
+    """The world steps by the wheels' turn (SimulatedMcu.wheel_angles_rad): a reboot zeroes
+    the encoder count, and must not read as the wheels spinning back to zero."""
+    async with running_sim() as mcu:
+        mcu.call(
+            lambda model: model.handle(m.WheelSpeeds(wheel_rad_s=(5.0,) * 4), time.monotonic())
+        )
+        await asyncio.sleep(0.15)
+        before = mcu.wheel_angles_rad
+        mcu.reset()
+        after = mcu.wheel_angles_rad
+        assert mcu.ticks == (0, 0, 0, 0)  # the count restarted
+        assert all(a >= b > 0.3 for a, b in zip(after, before, strict=True))
