@@ -217,6 +217,15 @@ class SimulatedMcu:
         with self._lock:
             return self.model.ticks
 
+    def received_messages(self) -> list[tuple[float, m.Message]]:
+        """A copy of the host messages the MCU has decoded so far, as (clock s, message).
+
+        Taken under the lock: the MCU thread appends while the test thread reads, and a
+        deque iterated during an append raises.
+        """
+        with self._lock:
+            return list(self.received)
+
     def call(self, fn: Callable[[McuModel], Any]) -> Any:
         """Run ``fn(model)`` under the simulator's lock (for reads/changes not wrapped here)."""
         with self._lock:

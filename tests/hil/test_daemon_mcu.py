@@ -147,7 +147,7 @@ async def test_commands_drive_the_robot_to_a_goal(rig: Rig) -> None:
     assert status["health"]["motion"]["mode"] == "idle"
     # the wheels really turned (encoder ticks moved), and the last command is a stop
     assert np.abs(np.array(rig.mcu.ticks) - ticks0).max() > 100
-    wheel_cmds = [msg for _t, msg in rig.mcu.received if isinstance(msg, m.WheelSpeeds)]
+    wheel_cmds = [msg for _t, msg in rig.mcu.received_messages() if isinstance(msg, m.WheelSpeeds)]
     assert any(max(abs(w) for w in c.wheel_rad_s) > 1.0 for c in wheel_cmds)
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) < 0.05, what="stop")
 
@@ -217,7 +217,7 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     rig.daemon.request_stop("SIGTERM")  # what the signal handler calls, synchronously
 
     def after_stop() -> list[tuple[float, ...]]:
-        return [msg.wheel_rad_s for _t, msg in list(rig.mcu.received)[n:]
+        return [msg.wheel_rad_s for _t, msg in rig.mcu.received_messages()[n:]
                 if isinstance(msg, m.WheelSpeeds)]  # fmt: skip
 
     zero = (0.0, 0.0, 0.0, 0.0)

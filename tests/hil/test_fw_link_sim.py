@@ -81,8 +81,13 @@ async def test_every_message_type_crosses_the_pty(tmp_path):
             await link.send(m.WheelSpeeds(wheel_rad_s=(1.0, 2.0, 3.0, 4.0)))
         assert {cls.TYPE for cls in seen} >= set(m.MCU_TO_HOST) - {m.MsgType.IDENTITY}
         assert link.identity.TYPE in m.MCU_TO_HOST  # IDENTITY came in the handshake
-        got = {type(msg).TYPE for _t, msg in mcu.received}
-        assert got == set(m.HOST_TO_MCU)
+
+        # The host's messages cross on the MCU thread's time: all six telemetry types can
+        # arrive before that thread has read what the host wrote (CI, loaded machine).
+        def host_types() -> set[m.MsgType]:
+            return {type(msg).TYPE for _t, msg in mcu.received_messages()}
+
+        await until(lambda: host_types() == set(m.HOST_TO_MCU))
         imu = await next_of(link, m.ImuRaw)
         assert imu.accel == (1, 2, 16384) and imu.gyro == (-3, 4, 131)
         assert (await next_of(link, m.Buttons)).heading_presses == 1
@@ -192,7 +197,9 @@ async def test_mcu_reset_is_detected_and_config_re_sent():
         await link.wait_connected(3.0)
         mcu.reset()
         await until(lambda: link.stats.mcu_resets == 1)
-        await until(lambda: sum(isinstance(x, m.SetConfig) for _t, x in mcu.received) == 2)
+        await until(
+            lambda: sum(isinstance(x, m.SetConfig) for _t, x in mcu.received_messages()) == 2
+        )
         assert mcu.call(lambda model: model.config) == cfg
         assert link.stats.lost_frames == 0  # a counter restart is not a loss
 

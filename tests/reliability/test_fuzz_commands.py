@@ -117,7 +117,7 @@ async def _send_all(rig: DaemonRig, payloads: list[bytes]) -> list[dict[str, Any
 def _nonzero_wheel_commands(rig: DaemonRig, since: float) -> int:
     return sum(
         1
-        for t, msg in list(rig.sim.mcu.received)
+        for t, msg in rig.sim.mcu.received_messages()
         if t >= since and isinstance(msg, m.WheelSpeeds) and any(w != 0 for w in msg.wheel_rad_s)
     )
 

@@ -87,7 +87,7 @@ async def test_garbage_both_ways_on_the_running_link(tmp_path: Path) -> None:
 
         # --- nothing moved, nothing broke ------------------------------------------------
         nonzero = [
-            msg for t, msg in list(mcu.received)
+            msg for t, msg in mcu.received_messages()
             if isinstance(msg, m.WheelSpeeds) and any(w != 0 for w in msg.wheel_rad_s)
         ]  # fmt: skip
         assert not nonzero, f"the MCU accepted wheel commands nobody sent: {nonzero[:2]}"
