@@ -108,6 +108,11 @@ def test_robotd_sim_streams_to_robotd_echo_and_stops_on_sigterm() -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO,
     )  # fmt: skip
     try:
+        # The first pose first (the sim takes seconds to boot, more on a loaded machine),
+        # so that the measured window below is all streaming.
+        first = _robotd("echo", "--endpoint", pub, "--count", "1", "--duration", "45",
+                        "--quiet", "--json", timeout_s=60)  # fmt: skip
+        assert json.loads(first.stdout.strip().splitlines()[-1])["topics"]["pose"]["messages"] == 1
         echo = _robotd("echo", "--endpoint", pub, "--topic", "pose", "--topic", "health",
                        "--duration", "6", "--quiet", "--json", timeout_s=60)  # fmt: skip
     finally:

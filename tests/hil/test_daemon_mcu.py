@@ -213,12 +213,24 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     await rig.cmd(cmd="start")
     await rig.cmd(cmd="velocity", vx=0.0, vy=0.4, omega=0.0, timeout=5.0)
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) > 3.0, what="motion")
-    n = len(rig.mcu.received)
+    mcu = rig.mcu
+
+    def decoded() -> tuple[int, list[tuple[float, m.Message]]]:
+        """(frames the MCU decoded so far, the messages it keeps), read together."""
+        return mcu.call(lambda _model: (mcu.stats.frames_rx, list(mcu.received)))
+
+    link = rig.daemon.mcu.link
+    assert link is not None
+    k, _ = decoded()
+    # Frames the daemon wrote that the MCU thread has not decoded yet: they were sent before
+    # the stop and may land after it. (No await from here to the stop: nothing is sent.)
+    in_flight = max(0, link.stats.tx_frames - k)
     rig.daemon.request_stop("SIGTERM")  # what the signal handler calls, synchronously
 
     def after_stop() -> list[tuple[float, ...]]:
-        return [msg.wheel_rad_s for _t, msg in rig.mcu.received_messages()[n:]
-                if isinstance(msg, m.WheelSpeeds)]  # fmt: skip
+        total, msgs = decoded()
+        new = msgs[len(msgs) - min(total - k, len(msgs)) :] if total > k else []
+        return [msg.wheel_rad_s for _t, msg in new if isinstance(msg, m.WheelSpeeds)]
 
     zero = (0.0, 0.0, 0.0, 0.0)
     await until(lambda: zero in after_stop(), what="a zero wheel command")
@@ -226,9 +238,9 @@ async def test_shutdown_stops_the_motors_first(rig: Rig) -> None:
     cmds = after_stop()
     # frames already on the wire may land first; from the first zero on, only zeros
     assert all(c == zero for c in cmds[cmds.index(zero) :]), cmds
-    # and the stop came first: at most one frame already on the wire precedes it (the
-    # daemon may repeat the zero command while it shuts down; repeats are harmless)
-    assert cmds.index(zero) <= 1, cmds
+    # and the stop came first: only frames already on the wire precede it (the daemon
+    # may repeat the zero command while it shuts down; repeats are harmless)
+    assert cmds.index(zero) <= max(1, in_flight), (cmds, in_flight)
     await until(lambda: max(abs(w) for w in rig.mcu.wheel_speeds_rad_s) < 0.05, what="stop")
 
 

@@ -9,6 +9,7 @@ import contextlib
 import gc
 import json
 import math
+import time
 from collections.abc import AsyncIterator
 from pathlib import Path
 
@@ -153,9 +154,14 @@ async def test_with_the_shipped_model_cnn_results_are_published() -> None:
 async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -> None:
     # 10 fps camera, compass at most 4 readings a second: about 4 of every 10 frames.
     async with _running(sim_config("vision.line_compass_hz=4")) as d:
+        t0 = time.monotonic()  # no frame before the daemon runs: an upper bound on the span
         await until(lambda: d.vision.results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results")
         results, runs, headings = d.vision.results, d.vision.compass_runs, d.vision.line_headings
-        assert 0.25 * results <= runs <= 0.5 * results + 1, (runs, results)
+        span_s = time.monotonic() - t0
+        # At most 4 a second, whatever the frame rate a loaded machine manages; and when
+        # frames come at 10 fps, about 4 in 10 (at least one in 4 at any rate).
+        assert runs <= min(4 * span_s + 2, results), (runs, results, span_s)
+        assert runs >= 0.25 * results, (runs, results)
         # the EKF takes headings from it (it may refuse some: gate, calibration)
         assert 1 <= headings <= runs, (headings, runs)
 

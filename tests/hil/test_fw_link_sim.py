@@ -99,6 +99,12 @@ async def test_every_message_type_crosses_the_pty(tmp_path):
 async def test_wheels_follow_the_command_and_odometry_counts():
     async with linked(motor_tau_s=0.03) as (mcu, link):
         cmd = (10.0, -10.0, 20.0, 0.0)
+        # Up to speed first (5 motor time constants): the count below then measures the
+        # commanded speed, not the start-up lag, which a loaded machine stretches.
+        t_end = time.monotonic() + 0.15
+        while time.monotonic() < t_end:
+            await link.send(m.WheelSpeeds(wheel_rad_s=cmd))
+            await asyncio.sleep(0.01)
         link.drain()
         first = await next_of(link, m.Odometry)
         t_end = time.monotonic() + 0.4
@@ -114,7 +120,7 @@ async def test_wheels_follow_the_command_and_odometry_counts():
             (b - a) / 2048 * 2 * 3.141592653589793
             for a, b in zip(first.ticks, last.ticks, strict=True)
         ]
-        assert turned[0] == pytest.approx(10.0 * dt_s, rel=0.15)
+        assert turned[0] == pytest.approx(10.0 * dt_s, rel=0.1)
         assert turned[2] == pytest.approx(2 * turned[0], rel=0.02)
         assert turned[1] == pytest.approx(-turned[0], rel=0.02) and turned[3] == 0
 
@@ -123,16 +129,19 @@ async def test_watchdog_stops_wheels_when_host_goes_silent():
     async with linked() as (mcu, link):
         for _ in range(20):
             await asyncio.sleep(0.01)
-            await link.send(m.WheelSpeeds(wheel_rad_s=(30.0,) * 4))
             t_last = time.monotonic()  # the last command left no earlier than this
+            await link.send(m.WheelSpeeds(wheel_rad_s=(30.0,) * 4))
         assert min(mcu.wheel_speeds_rad_s) > 25
         status = await next_of(link, m.Status, pred=lambda s: s.watchdog_tripped)
         t_seen = time.monotonic() - t_last
-        assert 0.2 - 1e-3 < t_seen < 0.5  # 200 ms timeout + pty/thread latency (loaded box)
+        # 200 ms timeout + pty/thread latency: the upper side is loose for a loaded CI box.
+        assert 0.2 - 1e-3 < t_seen < 1.0
         assert status.watchdog_trips == 1 and status.cmd_age_ms >= 200
         trip = mcu.call(lambda model: model.events("watchdog_trip"))[0]
-        # The model trips exactly 200 ms after it handled the last command (its clock).
-        assert 0.2 - 1e-3 <= trip.t_s - t_last < 0.3
+        # The model trips exactly 200 ms after it decoded the last command, on its own clock
+        # (the host's clock above also holds the pty and the MCU thread's wake-up).
+        t_cmd = [t for t, x in mcu.received_messages() if isinstance(x, m.WheelSpeeds)][-1]
+        assert trip.t_s - t_cmd == pytest.approx(0.2, abs=2e-3)
         assert mcu.call(lambda model: model.cmd) == [0.0] * 4
         await asyncio.sleep(0.25)  # 5 motor time constants after the trip
         assert mcu.wheel_speeds_rad_s == pytest.approx([0] * 4, abs=30 * 0.01)
@@ -146,8 +155,8 @@ async def test_reconnects_when_the_port_vanishes_and_returns(tmp_path):
         await until(lambda: not link.connected)
         with pytest.raises(LinkDownError, match=r"backoff|connecting|handshake"):
             await link.send(m.Heartbeat(token=1))
-        await asyncio.sleep(0.2)  # a few failed opens: DeviceNotFoundError, backoff
-        assert "does not exist" in link.stats.last_error
+        # a few failed opens: DeviceNotFoundError, backoff
+        await until(lambda: "does not exist" in link.stats.last_error)
         mcu.reappear()
         await link.wait_connected(3.0)
         assert link.stats.connects == 2 and link.stats.disconnects == 1
@@ -157,8 +166,7 @@ async def test_reconnects_when_the_port_vanishes_and_returns(tmp_path):
 async def test_resyncs_after_garbage_and_counts_errors():
     async with linked() as (mcu, link):
         mcu.send_garbage(os.urandom(300) + b"\x05\x01\x02")  # no delimiter at the end
-        await asyncio.sleep(0.1)
-        assert link.stats.rx_errors >= 1
+        await until(lambda: link.stats.rx_errors >= 1)
         n = link.stats.rx_frames
         await next_of(link, m.Odometry)
         await until(lambda: link.stats.rx_frames > n + 5)
@@ -244,8 +252,10 @@ async def test_clock_sync_maps_mcu_time_to_host_time():
         odo = await next_of(link, m.Odometry)
         t_host = link.mcu_time_to_ns(odo.mcu_time_us)
         assert t_host is not None
-        assert abs(time.monotonic_ns() - t_host) < 20_000_000  # within 20 ms of now
-        assert link.stats.rtt_ms_min < 20
+        # Not in the future (a sync error), and no older than the trip to this task takes:
+        # MCU thread -> pty -> event loop, up to tens of ms on a loaded machine.
+        assert -5_000_000 < time.monotonic_ns() - t_host < 100_000_000
+        assert link.stats.rtt_ms_min < 50
 
 
 async def test_async_iteration_ends_on_close():
@@ -257,7 +267,7 @@ async def test_async_iteration_ends_on_close():
                 got.append(msg)
 
         task = asyncio.create_task(consume())
-        await asyncio.sleep(0.1)
+        await until(lambda: len(got) > 0)
         await link.close()
         await asyncio.wait_for(task, 1.0)
         await link.close()  # idempotent

@@ -21,6 +21,7 @@ import math
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
@@ -153,6 +154,7 @@ class DaemonRig:
     ctx: zmq.asyncio.Context
     healths: list[dict[str, Any]] = field(default_factory=list)
     poses: int = 0
+    pose_seqs: deque[int] = field(default_factory=lambda: deque(maxlen=100_000))  # as received
     notes: list[tuple[float, str]] = field(default_factory=list)
     task: asyncio.Task[None] | None = None
     host: HostStalls = field(default_factory=HostStalls)
@@ -252,6 +254,7 @@ async def _listen_health(rig: DaemonRig, endpoint: str) -> None:
             topic, payload = await sub.recv_multipart()
             if topic == b"pose":
                 rig.poses += 1
+                rig.pose_seqs.append(int(json.loads(payload)["seq"]))
                 continue
             rig.healths.append(json.loads(payload))
             del rig.healths[:-200]

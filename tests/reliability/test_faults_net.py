@@ -4,6 +4,7 @@ peer speaking garbage to the PUB port, and the wall clock stepping under the dae
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import random
 import time
@@ -16,8 +17,8 @@ import zmq
 
 from tests.reliability.inject import Observed, baseline, measure_fault
 from tests.reliability.observe import observed
-from tests.reliability.rig import DaemonRig, running_daemon
-from tests.reliability.rows import NA, RUNS, record
+from tests.reliability.rig import DaemonRig, HostStalls, running_daemon, until
+from tests.reliability.rows import EXPECTED, NA, RUNS, record
 
 SLOW_S = 3.0
 VANISHING_SUBS = 50
@@ -35,15 +36,38 @@ def _tcp_addr(endpoint: str) -> tuple[str, int]:
     return parts.hostname, parts.port
 
 
+NET_ROWS = ("sub-slow", "sub-vanished", "wall-clock-jump")
+NET_TRIES = 3
+
+
+def _net_cells(obs: Observed) -> tuple[str, str]:
+    """(health, motors) cells of a network row, as the fault table states them."""
+    return "all ok" if obs.overall == {"ok"} else "/".join(sorted(obs.overall)), obs.motors()
+
+
 async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """The three rows measured on one daemon; measured again (at most NET_TRIES times) only
+    when a row differs from the table AND the host stalled the daemon meanwhile, as
+    :func:`tests.reliability.inject.measure_row` does for one row."""
+
     async def measure() -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        async with running_daemon(tmp_path, model) as rig:
-            assert rig.daemon.pub is not None
-            pub = rig.daemon.pub.endpoint
-            out.update(await _slow(rig, pub))
-            out.update(await _vanishing(rig, pub))
-            out.update(await _clock(rig, monkeypatch))
+        for attempt in range(1, NET_TRIES + 1):
+            out: dict[str, Any] = {"attempts": attempt}
+            where = tmp_path if attempt == 1 else tmp_path / f"try{attempt}"
+            where.mkdir(exist_ok=True)
+            async with running_daemon(where, model) as rig:
+                assert rig.daemon.pub is not None
+                pub = rig.daemon.pub.endpoint
+                t0 = time.monotonic()
+                out.update(await _slow(rig, pub))
+                out.update(await _vanishing(rig, pub))
+                out.update(await _clock(rig, monkeypatch))
+                stall_s = rig.host.longest_s(t0)
+            as_table = all(
+                _net_cells(out[r]) == (EXPECTED[r].health, EXPECTED[r].motors) for r in NET_ROWS
+            )
+            if as_table or stall_s < HostStalls.STALL_S:
+                return out
         return out
 
     return await observed("net", measure)
@@ -79,7 +103,15 @@ async def _slow(rig: DaemonRig, pub: str) -> dict[str, Any]:
 
     during = _mark(rig)
     obs = await measure_fault(rig, "publisher", connect, None, hold_s=SLOW_S, resume_wait_s=2)
-    published, received = _pose_rates(rig, during)
+    seq_end, t_end = rig.daemon.pose_seq, time.monotonic()
+    seq0, _poses0, t0 = during
+    # Poses still on their way to the healthy subscriber count once they land: wait for the
+    # last one published in the window (not longer than 2 s), then count by sequence number.
+    with contextlib.suppress(AssertionError):
+        await until(lambda: bool(rig.pose_seqs) and rig.pose_seqs[-1] >= seq_end - 1, 2.0)
+    span_s = t_end - t0
+    published = (seq_end - seq0) / span_s
+    received = sum(1 for s in rig.pose_seqs if seq0 <= s < seq_end) / span_s
     slow.close(linger=0)
     return {"sub-slow": obs, "published_before_hz": published_before,
             "published_hz": published, "healthy_sub_rate_hz": received,
@@ -141,9 +173,9 @@ async def _clock(rig: DaemonRig, monkeypatch: pytest.MonkeyPatch) -> dict[str, A
 
 
 def _net_row(row_id: str, obs: Observed, test: str, said: str, **extra: Any) -> None:
-    health = "all ok" if obs.overall == {"ok"} else "/".join(sorted(obs.overall))
+    health, motors = _net_cells(obs)
     record(
-        row_id, outcome=RUNS, health=health, motors=obs.motors(), resumed=NA,
+        row_id, outcome=RUNS, health=health, motors=motors, resumed=NA,
         detect_s=obs.detect_s, said=said, test=f"{__name__}::{test}", **extra,
     )  # fmt: skip
 

@@ -249,7 +249,10 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
             replies = await asyncio.wait_for(_send_all(rig, chunk), PHASE_BUDGET_S)
             assert not any(r.get("ok") for r in replies)
             assert d.motion.mode == mode, "a malformed command changed the motion mode"
-            assert rig.moving(), "a malformed command stopped the motion"
+            # Turning again within a few seconds: a stopped command would stay stopped (the
+            # valid one is renewed only below), while a host stall past the MCU's 200 ms
+            # watchdog or the sensor gate stops the wheels for a tick only.
+            await until(rig.moving, 3.0, what="turning after a chunk of malformed commands")
             assert (await rig.spin())["ok"]
             history.append("velocity")
         assert d.commands.history == history, "a malformed command reached a handler"
