@@ -184,23 +184,26 @@ async def test_start_and_stop_reach_the_daemon(
     )
     await page.click("#btn-start")
     await page.locator("#cmd-result.ok").filter(has_text="start: ok").wait_for(timeout=WAIT_MS)
-    assert robot.state["enabled"] is True
+    # The fake robot's log reaches the test through its stdout, the page's answer through
+    # the browser: two pipes, so the state is waited for, not read at once.
+    await eventually(lambda: robot.state.get("enabled") is True)
     await page.click("#btn-stop")
     await page.locator("#cmd-result.ok").filter(has_text="stop: ok").wait_for(timeout=WAIT_MS)
-    assert robot.state["enabled"] is False
+    await eventually(lambda: robot.state.get("enabled") is False)
     assert [c["cmd"] for c in robot.commands() if c["cmd"] != "status"] == ["start", "stop"]
     # the data-collection interval and the heading button
     await page.fill("#interval", "0.5")
     await page.click("#btn-rate")
     await page.locator("#cmd-result.ok").filter(has_text="set_rate: ok").wait_for(timeout=WAIT_MS)
+    await eventually(lambda: robot.state.get("rate_hz") == 2.0)
     assert robot.commands("set_rate") == [{"v": 1, "cmd": "set_rate", "hz": 2.0}]
-    assert robot.state["rate_hz"] == 2.0
     await page.click("#btn-heading")
     await (
         page.locator("#cmd-result.ok")
         .filter(has_text="set_heading_offset: ok")
         .wait_for(timeout=WAIT_MS)
     )
+    await eventually(lambda: bool(robot.commands("set_heading_offset")))
     assert robot.commands("set_heading_offset") == [{"v": 1, "cmd": "set_heading_offset"}]
     # a bad interval never leaves the page
     await page.fill("#interval", "0")
@@ -232,6 +235,7 @@ async def test_an_error_reply_is_shown_to_the_operator(
         .filter(has_text="e-stop is pressed")
         .wait_for(timeout=WAIT_MS)
     )
+    await eventually(lambda: bool(robot.commands("start")))
     assert robot.commands("start") == [{"v": 1, "cmd": "start"}]
     assert robot.state["enabled"] is False
     assert page.js_errors == []
@@ -259,7 +263,7 @@ async def test_the_page_follows_a_robot_that_goes_away_and_comes_back(
     )
     await page.click("#btn-start")
     await page.locator("#cmd-result.ok").filter(has_text="start: ok").wait_for(timeout=WAIT_MS)
-    assert robot.state["enabled"] is True
+    await eventually(lambda: robot.state.get("enabled") is True)
     assert page.js_errors == []
 
 

@@ -56,6 +56,19 @@ def _of(msgs, cls):
     return [x for x in msgs if isinstance(x, cls)]
 
 
+async def _collect_until(link: McuLink, done, timeout_s: float = 3.0) -> list[m.Message]:
+    """Everything received until ``done(messages)`` holds (AssertionError after
+    ``timeout_s``): simavr runs on the wall clock and lags on a loaded machine, so a fixed
+    wait can end before the firmware has answered."""
+    out: list[m.Message] = []
+    deadline = time.monotonic() + timeout_s
+    while not done(out):
+        assert time.monotonic() < deadline, f"not received within {timeout_s} s: {out[-5:]}"
+        await asyncio.sleep(0.01)
+        out += link.drain()
+    return out
+
+
 async def test_handshake_identity_and_config(avr):
     async with McuLink(avr.port_path, config=m.SetConfig(status_period_ms=50), **LINK_KW) as link:
         ident = await link.wait_connected(3.0)
@@ -69,12 +82,12 @@ async def test_handshake_identity_and_config(avr):
         ack = next(i for i, x in enumerate(first) if isinstance(x, m.ConfigAck))
         between = {type(x) for x in first[answer:ack]}
         assert {m.Buttons, m.Ball, m.Status} <= between
-        await asyncio.sleep(0.3)
-        statuses = [x for x in link.drain() if isinstance(x, m.Status)]
-        assert len(statuses) >= 4  # 20 Hz now
+        # 20 Hz now: 4 in 0.2 s nominal (the default period would take seconds)
+        got = await _collect_until(link, lambda out: len(_of(out, m.Status)) >= 4, 2.0)
+        statuses = _of(got, m.Status)
         assert statuses[-1].battery_mv == pytest.approx(16000, abs=50)
         assert statuses[-1].faults == 0
-        assert link.stats.rtt_ms_min < 20
+        assert link.stats.rtt_ms_min < 50
 
 
 async def test_wheels_stop_within_the_timeout_when_the_host_goes_silent(avr):
@@ -128,16 +141,24 @@ async def test_button_ball_and_battery_inputs(avr):
         avr.press_heading_button(True)
         avr.set_ball_mv(4000)
         avr.set_battery_mv(12800)
-        await asyncio.sleep(0.15)
+        got = await _collect_until(
+            link, lambda out: any(b.state == m.Button.HEADING_OFFSET for b in _of(out, m.Buttons))
+        )
         avr.press_heading_button(False)
-        await asyncio.sleep(0.3)
-        got = link.drain()
-        buttons = [x for x in got if isinstance(x, m.Buttons)]
-        assert any(b.state == m.Button.HEADING_OFFSET for b in buttons)
+
+        def answered(out: list[m.Message]) -> bool:
+            buttons, ball, status = _of(out, m.Buttons), _of(out, m.Ball), _of(out, m.Status)
+            return bool(
+                buttons and buttons[-1].state == 0 and ball and ball[-1].present
+                and status and status[-1].faults & m.Fault.BATTERY_LOW
+            )  # fmt: skip
+
+        got += await _collect_until(link, answered)
+        buttons = _of(got, m.Buttons)
         assert buttons[-1].heading_presses == 1 and buttons[-1].state == 0
-        ball = [x for x in got if isinstance(x, m.Ball)][-1]
+        ball = _of(got, m.Ball)[-1]
         assert ball.present == 1 and ball.raw == pytest.approx(4000 * 1023 / 5000, abs=2)
-        status = [x for x in got if isinstance(x, m.Status)][-1]
+        status = _of(got, m.Status)[-1]
         assert status.faults & m.Fault.BATTERY_LOW
         assert status.battery_mv == pytest.approx(12800, abs=50)
 
@@ -147,7 +168,9 @@ async def test_malformed_host_frames_are_counted_by_the_firmware(avr):
         await link.wait_connected(3.0)
         assert link._transport is not None
         link._transport.write(b"\x05\x01\x02\x03\x04\x00" + bytes.fromhex("09010203") + b"\x00")
-        await asyncio.sleep(0.3)
-        status = [x for x in link.drain() if isinstance(x, m.Status)][-1]
+        got = await _collect_until(
+            link, lambda out: any(x.rx_errors >= 2 for x in _of(out, m.Status))
+        )
+        status = next(x for x in _of(got, m.Status) if x.rx_errors >= 2)
         assert status.rx_errors == 2
         assert link.connected

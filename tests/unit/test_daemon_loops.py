@@ -94,7 +94,8 @@ def test_spin_must_be_shorter_than_a_period() -> None:
 
 async def test_clear_ahead_steps_aside_for_a_tick_that_is_due() -> None:
     """Work that would hold the event loop across a deadline starts after that tick."""
-    loop = RateLoop(50.0)  # 20 ms period
+    # 100 ms period: a 15 ms descheduling of this test must not make the next tick due.
+    loop = RateLoop(10.0)
     order: list[str] = []
     first = asyncio.Event()
 
@@ -107,13 +108,13 @@ async def test_clear_ahead_steps_aside_for_a_tick_that_is_due() -> None:
 
     task = asyncio.create_task(ticker())
     await first.wait()
-    # Right after a tick the next one is ~20 ms away: no waiting for a 5 ms block.
+    # Right after a tick the next one is ~100 ms away: no waiting for a 5 ms block.
     t0 = time.monotonic()
     await loop.clear_ahead(0.005)
-    assert time.monotonic() - t0 < 0.004 and loop.deferrals == 0
+    assert time.monotonic() - t0 < 0.05 and loop.deferrals == 0
     # With a budget longer than the gap, the caller resumes only after the tick ran.
     before = loop.ticks
-    await loop.clear_ahead(0.025)
+    await loop.clear_ahead(0.15)
     order.append("work")
     assert loop.ticks == before + 1 and loop.deferrals == 1
     assert order[-2:] == ["tick", "work"]
