@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from tests.reliability.inject import SAMPLE_S
-from tests.reliability.rig import MOVING_RAD_S, running_daemon, until
+from tests.reliability.rig import MOVING_RAD_S, HostStalls, running_daemon, until
 from tests.reliability.rows import NA, REFUSES, RUNS, record
 
 REPO = Path(__file__).resolve().parents[2]
@@ -147,12 +147,16 @@ async def test_sim_without_its_model_runs_on(tmp_path: Path) -> None:
         said = str(rig.component("vision")["reason"])
         await rig.drive()
         await until(rig.moving, what="turning without vision")
-        samples = moving = 0
-        t_end = time.monotonic() + 2.0
-        while time.monotonic() < t_end:
-            samples += 1
-            moving += rig.wheels() > MOVING_RAD_S
-            await asyncio.sleep(SAMPLE_S)
+        for _attempt in range(3):  # again only after a host stall, as measure_row does
+            samples = moving = 0
+            t_start = time.monotonic()
+            t_end = t_start + 2.0
+            while time.monotonic() < t_end:
+                samples += 1
+                moving += rig.wheels() > MOVING_RAD_S
+                await asyncio.sleep(SAMPLE_S)
+            if moving >= 0.8 * samples or rig.host.longest_s(t_start) < HostStalls.STALL_S:
+                break
         others = {k: v["state"] for k, v in rig.health()["components"].items() if k != "vision"}
         sigma = math.sqrt(max(rig.daemon.ekf.estimate().cov3[0][0], 0.0))
     assert "model missing" in said and "robotd train" in said
