@@ -51,7 +51,9 @@ async def _mcu(tmp_path: Path, model: Path) -> dict[str, Any]:
             )
             resets0 = rig.daemon.mcu.resets_seen
             out["mcu-reset"] = await measure_row(
-                rig, "mcu-reset", "mcu", mcu.reset, None, hold_s=1.0,
+                # 2 s: the reboot stops the wheels until the next command (one 20 ms sample
+                # here); over 1 s a thread descheduled for 80 ms more made that 10 %.
+                rig, "mcu-reset", "mcu", mcu.reset, None, hold_s=2.0,
                 cells=_counted("mcu ok (reset counted)"),
             )  # fmt: skip
             out["resets_seen"] = rig.daemon.mcu.resets_seen - resets0
