@@ -19,6 +19,8 @@ from collections.abc import AsyncIterator, Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from tests.waiting import within
+
 REPO = Path(__file__).resolve().parents[2]
 # Spawning a process (asyncio's subprocess support forks and execs inside one loop step)
 # and starting Playwright take > 0.1 s on a loaded 2-core machine. That is the test
@@ -55,7 +57,7 @@ class RobotdProcess:
         while True:
             remaining = deadline - loop.time()
             assert remaining > 0, f"no line matching {pattern!r} in {timeout_s} s: {self.lines}"
-            raw = await asyncio.wait_for(self.proc.stdout.readline(), remaining)
+            raw = await within(self.proc.stdout.readline(), remaining)
             if not raw:
                 raise AssertionError(
                     f"process exited ({await self.proc.wait()}) before {pattern!r}: {self.lines}"
@@ -83,13 +85,13 @@ class RobotdProcess:
         if self.proc.returncode is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
-                await asyncio.wait_for(self.proc.wait(), self.stop_timeout_s)
+                await within(self.proc.wait(), self.stop_timeout_s)
             except TimeoutError:
                 self.proc.kill()
                 await self.proc.wait()
         if self._reader is not None:
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(self._reader, 1.0)
+                await within(self._reader, 1.0)
         return self.proc.returncode if self.proc.returncode is not None else -1
 
 

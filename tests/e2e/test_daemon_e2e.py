@@ -19,6 +19,7 @@ from firmware_iface.sim_mcu import SimulatedMcu
 from robotd.config import load_config
 from robotd.daemon.service import Daemon
 from robotd.sim.fake_mpu6050 import FakeMPU6050
+from tests.waiting import within
 
 REPO = Path(__file__).resolve().parents[2]
 SYSTEMD_TOML = REPO / "systemd" / "robotd.toml"
@@ -52,17 +53,17 @@ async def test_subscriber_process_receives_poses_at_the_configured_rate(tmp_path
         daemon = await asyncio.to_thread(Daemon, cfg, context=ctx)
         task = asyncio.create_task(daemon.run(signals=False))
         try:
-            await asyncio.wait_for(daemon.ready.wait(), 5.0)
+            await within(daemon.ready.wait(), 5.0)
             assert daemon.pub is not None
             proc = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "robotd.cli", "echo", "--endpoint", daemon.pub.endpoint,
                 "--duration", str(LISTEN_S), "--quiet", "--json",
                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=REPO,
             )  # fmt: skip
-            out, err = await asyncio.wait_for(proc.communicate(), LISTEN_S + 20)
+            out, err = await within(proc.communicate(), LISTEN_S + 20)
         finally:
             daemon.request_stop("test over")
-            await asyncio.wait_for(task, 5.0)
+            await within(task, 5.0)
     finally:
         await asyncio.to_thread(mcu.close)
         ctx.destroy(linger=0)

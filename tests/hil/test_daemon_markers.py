@@ -25,7 +25,7 @@ from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
 from robotd.net.schema import load_schema
 from robotd.vision.cnn import resolve_model_path
-from tests.waiting import wait_for_condition
+from tests.waiting import wait_for_condition, within
 
 WAIT_S = 8.0
 # 1024 x 512 at 4 Hz: from the middle of the field all ten markers are read (the default
@@ -56,11 +56,11 @@ async def running(cfg: Any, sim: Any = None) -> AsyncIterator[Daemon]:
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim, context=ctx)
     task = asyncio.create_task(daemon.run(signals=False))
     try:
-        await asyncio.wait_for(daemon.ready.wait(), 30.0)
+        await within(daemon.ready.wait(), 30.0)
         yield daemon
     finally:
         daemon.request_stop("test over")
-        await asyncio.wait_for(task, WAIT_S)
+        await within(task, WAIT_S)
         ctx.destroy(linger=0)
 
 
@@ -176,7 +176,7 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             # the published pose says where it came from
             sources = set()
             for _ in range(200):
-                _topic, payload = await asyncio.wait_for(sub.recv_multipart(), WAIT_S)
+                _topic, payload = await within(sub.recv_multipart(), WAIT_S)
                 sources.add(json.loads(payload)["source"])
                 if "markers" in sources:
                     break
@@ -196,7 +196,7 @@ async def test_markers_messages_follow_the_schema() -> None:
         sub.connect(d.pub.endpoint)
         sub.subscribe(b"markers")
         try:
-            msgs = [json.loads((await asyncio.wait_for(sub.recv_multipart(), WAIT_S))[1])
+            msgs = [json.loads((await within(sub.recv_multipart(), WAIT_S))[1])
                     for _ in range(3)]  # fmt: skip
         finally:
             sub.close()

@@ -28,7 +28,7 @@ from robotd.daemon.service import Daemon
 from robotd.net.commands import request
 from robotd.net.schema import load_schema
 from robotd.sim.fake_mpu6050 import FakeMPU6050
-from tests.waiting import wait_for_condition
+from tests.waiting import wait_for_condition, within
 
 jsonschema = pytest.importorskip("jsonschema", reason="pip install jsonschema (dev extra)")
 
@@ -90,14 +90,14 @@ async def rig(tmp_path: Path) -> AsyncIterator[Rig]:
             Daemon, hil_config(tmp_path / "robotd-mcu"), notifier=SdNotifier(env), context=ctx
         )
         task = asyncio.create_task(daemon.run(signals=False))
-        await asyncio.wait_for(daemon.ready.wait(), WAIT_S)
+        await within(daemon.ready.wait(), WAIT_S)
         # serving and calibrated: the IMU has delivered samples past its bias window
         await until(lambda: daemon.imu.samples > 20, what="gyro samples after calibration")
         yield Rig(daemon, mcu, chip, ctx, notify)
     finally:
         if task is not None:
             daemon.request_stop("test over")
-            await asyncio.wait_for(task, WAIT_S)
+            await within(task, WAIT_S)
         await asyncio.to_thread(mcu.close)
         notify.close()
         ctx.destroy(linger=0)
@@ -114,7 +114,7 @@ async def test_poses_are_published_per_the_schema(rig: Rig) -> None:
     loop = asyncio.get_running_loop()
     deadline = loop.time() + WAIT_S
     while (len(poses) < 50 or len(healths) < 2) and loop.time() < deadline:
-        topic, payload = await asyncio.wait_for(sub.recv_multipart(), WAIT_S)
+        topic, payload = await within(sub.recv_multipart(), WAIT_S)
         (poses if topic == b"pose" else healths).append(json.loads(payload))
     sub.close()
     defs = load_schema()["$defs"]

@@ -23,7 +23,7 @@ from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
 from robotd.net.schema import load_schema
 from robotd.vision.cnn import resolve_model_path
-from tests.waiting import wait_for_condition
+from tests.waiting import wait_for_condition, within
 
 WAIT_S = 8.0
 CAMERA_FPS = 10  # the renderer is the costliest thing here; the tests need frames, not many
@@ -51,11 +51,11 @@ async def _running(cfg) -> AsyncIterator[Daemon]:
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim, context=ctx)
     task = asyncio.create_task(daemon.run(signals=False))
     try:
-        await asyncio.wait_for(daemon.ready.wait(), WAIT_S)
+        await within(daemon.ready.wait(), WAIT_S)
         yield daemon
     finally:
         daemon.request_stop("test over")
-        await asyncio.wait_for(task, WAIT_S)
+        await within(task, WAIT_S)
         ctx.destroy(linger=0)
 
 
@@ -140,7 +140,7 @@ async def test_with_the_shipped_model_cnn_results_are_published() -> None:
         sub.connect(d.pub.endpoint)
         sub.subscribe(b"cnn")
         try:
-            _topic, payload = await asyncio.wait_for(sub.recv_multipart(), WAIT_S)
+            _topic, payload = await within(sub.recv_multipart(), WAIT_S)
         finally:
             sub.close()
         msg = json.loads(payload)
@@ -176,7 +176,7 @@ async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim, context=ctx)
     task = asyncio.create_task(daemon.run(signals=False))
     try:
-        await asyncio.wait_for(daemon.ready.wait(), 30.0)
+        await within(daemon.ready.wait(), 30.0)
         cam = daemon.health.component("camera")
         await until(lambda: cam.state == "ok" and daemon.imu.samples > 20, what="frames, gyro")
         x, y, th = sim.pose  # the truth, from the child's shared memory
@@ -190,7 +190,7 @@ async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path
         await until(lambda: cam.state == "ok", what="camera back")
     finally:
         daemon.request_stop("test over")
-        await asyncio.wait_for(task, WAIT_S)
+        await within(task, WAIT_S)
         ctx.destroy(linger=0)
     assert sim.pose == (x, y, th) or sim.pose != (0.0, 0.0, 0.0)  # readable after close
 

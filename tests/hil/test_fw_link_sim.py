@@ -15,6 +15,7 @@ from firmware_iface.errors import LinkDownError
 from firmware_iface.link import McuLink
 from firmware_iface.link_stats import LinkState
 from firmware_iface.sim_mcu import SimulatedMcu
+from tests.waiting import within
 
 FAST = {"heartbeat_period_s": 0.02, "handshake_timeout_s": 0.2, "backoff_min_s": 0.02}
 
@@ -269,7 +270,7 @@ async def test_async_iteration_ends_on_close():
         task = asyncio.create_task(consume())
         await until(lambda: len(got) > 0)
         await link.close()
-        await asyncio.wait_for(task, 1.0)
+        await within(task, 1.0)
         await link.close()  # idempotent
         assert got and link.stats.state == LinkState.CLOSED
 

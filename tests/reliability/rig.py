@@ -38,7 +38,7 @@ from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.service import Daemon
 from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
-from tests.waiting import wait_for_condition
+from tests.waiting import wait_for_condition, within
 
 START_S = 30.0  # start-up on a loaded 2-core machine: model load, renderer, gyro calibration
 WAIT_S = 10.0  # generous: the machine is shared, and these are bounds, not targets
@@ -297,7 +297,7 @@ async def running_daemon(
     rig = DaemonRig(daemon, sim, ctx, task=task)
     helpers: list[asyncio.Task[None]] = []
     try:
-        await asyncio.wait_for(daemon.ready.wait(), START_S)
+        await within(daemon.ready.wait(), START_S)
         assert daemon.pub is not None
         helpers.append(asyncio.create_task(_listen_health(rig, daemon.pub.endpoint)))
         helpers.append(asyncio.create_task(_listen_notify(rig, notify)))
@@ -310,6 +310,6 @@ async def running_daemon(
             h.cancel()
         await asyncio.gather(*helpers, return_exceptions=True)
         daemon.request_stop("test over")
-        await asyncio.wait_for(task, WAIT_S)
+        await within(task, WAIT_S)
         notify.close()
         ctx.destroy(linger=0)

@@ -32,6 +32,7 @@ import zmq
 from firmware_iface import messages as m
 from robotd.net.commands import request
 from tests.reliability.rig import DaemonRig, running_daemon, until
+from tests.waiting import within
 
 SEED = 20240612
 RANDOM_JSON = 400
@@ -141,7 +142,7 @@ async def _huge_and_odd(rig: DaemonRig) -> dict[str, Any]:
     req.setsockopt(zmq.LINGER, 0)
     req.connect(ep)
     await req.send_multipart([b'{"cmd": "start"}', b'{"cmd": "start"}'])
-    reply = json.loads(await asyncio.wait_for(req.recv(), REPLY_TIMEOUT_S))
+    reply = json.loads(await within(req.recv(), REPLY_TIMEOUT_S))
     req.close(linger=0)
     assert reply["ok"] is False and "frames" in reply["error"], reply
     return out
@@ -186,7 +187,7 @@ async def _pipelined_flood(rig: DaemonRig) -> tuple[int, int]:
                 await asyncio.sleep(0)  # zmq.asyncio sends without suspending: let others run
         with contextlib.suppress(TimeoutError):
             while got < PIPELINED:
-                _empty, raw = await asyncio.wait_for(dealer.recv_multipart(), REPLY_TIMEOUT_S)
+                _empty, raw = await within(dealer.recv_multipart(), REPLY_TIMEOUT_S)
                 assert json.loads(raw)["ok"] is False
                 got += 1
                 if got % 50 == 0:
@@ -220,16 +221,16 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
         t_fuzz = time.monotonic()
         # --- stopped robot: the fuzz must not move it, nor change any state -------------
         corpus = malformed_commands(rng)
-        replies = await asyncio.wait_for(_send_all(rig, corpus), PHASE_BUDGET_S)
+        replies = await within(_send_all(rig, corpus), PHASE_BUDGET_S)
         assert len(replies) == len(corpus)
         accepted = [(c, r) for c, r in zip(corpus, replies, strict=True) if r.get("ok")]
         assert not accepted, f"malformed commands accepted: {accepted[:3]}"
         assert all(isinstance(r.get("error"), str) and r["error"] for r in replies)
-        odd = await asyncio.wait_for(_huge_and_odd(rig), PHASE_BUDGET_S)
+        odd = await within(_huge_and_odd(rig), PHASE_BUDGET_S)
         assert odd["mib_replied"] is False
-        handled, answered = await asyncio.wait_for(_pipelined_flood(rig), PHASE_BUDGET_S)
+        handled, answered = await within(_pipelined_flood(rig), PHASE_BUDGET_S)
         assert handled == PIPELINED and answered >= 0.95 * PIPELINED, (handled, answered)
-        flooded = await asyncio.wait_for(_client_flood(rig, rng), PHASE_BUDGET_S)
+        flooded = await within(_client_flood(rig, rng), PHASE_BUDGET_S)
         garbage = await _raw_garbage(rig)
         assert d.commands.history == [], "a malformed command reached a handler"
         assert _nonzero_wheel_commands(rig, t_fuzz) == 0
@@ -246,7 +247,7 @@ async def test_fuzzing_the_command_socket_moves_nothing(tmp_path: Path) -> None:
         # lasts 10 s at most; on a loaded machine 300 requests can take longer than that).
         for at in range(0, DRIVING_FUZZ, DRIVING_CHUNK):
             chunk = corpus[at : at + DRIVING_CHUNK]
-            replies = await asyncio.wait_for(_send_all(rig, chunk), PHASE_BUDGET_S)
+            replies = await within(_send_all(rig, chunk), PHASE_BUDGET_S)
             assert not any(r.get("ok") for r in replies)
             assert d.motion.mode == mode, "a malformed command changed the motion mode"
             # Turning again within a few seconds: a stopped command would stay stopped (the

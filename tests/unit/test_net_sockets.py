@@ -15,6 +15,7 @@ from robotd.errors import CommandError, ConfigError
 from robotd.net.commands import ZMQ_MAXMSGSIZE_BYTES, CommandServer, request
 from robotd.net.publisher import Publisher
 from robotd.net.schema import Command, CommandLimits
+from tests.waiting import within
 
 ANY_PORT = "tcp://127.0.0.1:*"
 
@@ -52,7 +53,7 @@ async def test_publisher_sends_topic_and_json(ctx: zmq.asyncio.Context) -> None:
             pub.publish(b"pose", {"v": 1, "seq": i})
             pub.publish(b"health", {"v": 1})
             try:
-                got.append(await asyncio.wait_for(sub.recv_multipart(), 0.05))
+                got.append(await within(sub.recv_multipart(), 0.05))
                 break
             except TimeoutError:
                 continue
@@ -130,7 +131,7 @@ async def test_multipart_request_is_refused(server, ctx) -> None:
     sock.setsockopt(zmq.LINGER, 0)
     sock.connect(srv.endpoint)
     await sock.send_multipart([b'{"cmd": "status"}', b"second"])
-    reply = json.loads(await asyncio.wait_for(sock.recv(), 2.0))
+    reply = json.loads(await within(sock.recv(), 2.0))
     sock.close()
     assert reply["ok"] is False and "one frame" in reply["error"]
     assert rec.seen == []
@@ -143,7 +144,7 @@ async def test_huge_frame_is_dropped_by_zmq_and_the_server_lives_on(server, ctx)
     sock.connect(srv.endpoint)
     await sock.send(b"x" * (ZMQ_MAXMSGSIZE_BYTES + 1))
     with pytest.raises(TimeoutError):  # ZeroMQ disconnects the peer instead of buffering it
-        await asyncio.wait_for(sock.recv(), 0.3)
+        await within(sock.recv(), 0.3)
     sock.close()
     assert rec.seen == []
     assert (await request(srv.endpoint, {"cmd": "status"}, context=ctx))["ok"] is True
