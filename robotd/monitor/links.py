@@ -32,6 +32,7 @@ from robotd.monitor.messages import (
     check_reply,
     decode_json,
 )
+from robotd.net.commands import send_when_ready
 from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
@@ -93,9 +94,9 @@ class CommandClient:
                 if self.curve is not None:
                     self.curve.apply(sock)
                 sock.connect(self.endpoint)
-                await sock.send(json.dumps(cmd).encode("utf-8"))
                 try:
-                    async with asyncio.timeout(self.timeout_s):
+                    async with asyncio.timeout(self.timeout_s):  # the send may wait too
+                        await send_when_ready(sock, json.dumps(cmd).encode("utf-8"))
                         raw = await sock.recv()
                 except TimeoutError:
                     raise RobotUnreachableError(

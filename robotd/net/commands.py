@@ -176,6 +176,25 @@ def _split_envelope(frames: list[bytes]) -> tuple[list[bytes] | None, list[bytes
     return None, frames
 
 
+SEND_RETRY_S: Final = 0.005
+
+
+async def send_when_ready(sock: zmq.asyncio.Socket, data: bytes) -> None:
+    """Send ``data`` as soon as the socket takes it, trying again every SEND_RETRY_S.
+
+    A fresh REQ socket can refuse a send (EAGAIN) until its connection is set up; pyzmq
+    then waits for the socket's edge-triggered file descriptor to say "writable", and a
+    test once waited on that for 16 minutes (CURVE client, loaded machine: the edge is
+    likely to have come before the wait was registered; not proven). Polling cannot miss it.
+    """
+    while True:
+        try:
+            await sock.send(data, flags=zmq.DONTWAIT)
+            return
+        except zmq.Again:
+            await asyncio.sleep(SEND_RETRY_S)
+
+
 async def request(
     endpoint: str,
     command: dict[str, Any] | bytes,
@@ -186,9 +205,9 @@ async def request(
 ) -> dict[str, Any]:
     """Client side: send one command to ``endpoint`` and return the decoded reply.
 
-    Raises TimeoutError when no reply comes within ``timeout_s`` (also what a robot that
-    refuses our CURVE key looks like). A fresh REQ socket per call keeps a lost reply from
-    wedging the REQ state machine. ``curve``: this client's keys for a CURVE robot.
+    Raises TimeoutError when the exchange, send and reply, takes longer than ``timeout_s``
+    (also what a robot that refuses our CURVE key looks like). A fresh REQ socket per call
+    keeps a lost reply from wedging the REQ state machine. ``curve``: this client's keys for a CURVE robot.
     """
     ctx = context or zmq.asyncio.Context.instance()
     sock = ctx.socket(zmq.REQ)
@@ -198,8 +217,8 @@ async def request(
             curve.apply(sock)
         sock.connect(endpoint)
         data = command if isinstance(command, bytes) else json.dumps(command).encode("utf-8")
-        await sock.send(data)
-        async with asyncio.timeout(timeout_s):
+        async with asyncio.timeout(timeout_s):  # the send too: it may wait for a peer
+            await send_when_ready(sock, data)
             raw = await sock.recv()
     finally:
         sock.close(linger=LINGER_MS)
