@@ -34,6 +34,7 @@ from typing import Any, Final
 import numpy as np
 
 from robotd.config import Config
+from robotd.daemon.frame_pipe import FrameRequester, answer_one
 from robotd.errors import ConfigError
 from robotd.sensors.camera.base import DeviceGoneError
 
@@ -218,6 +219,7 @@ class PanoramaLink:
         self._shm = shared_memory.SharedMemory(create=True, size=h * w * 3)
         self._image: np.ndarray | None = np.ndarray((h, w, 3), dtype=np.uint8, buffer=self._shm.buf)
         self._conn, self._child_conn = mp.get_context("spawn").Pipe()
+        self._requests = FrameRequester(self._conn, "simulated 360 camera")
         self._lock = threading.Lock()
         self.frames = 0
 
@@ -232,13 +234,7 @@ class PanoramaLink:
     def render(self, t_ns: int) -> np.ndarray:
         """The frame at capture time ``t_ns`` (the camera's grab thread calls this)."""
         with self._lock:
-            try:
-                self._conn.send(t_ns)
-                if not self._conn.poll(RENDER_TIMEOUT_S):
-                    raise DeviceGoneError("simulated 360 camera: no frame from the simulator")
-                status, detail = self._conn.recv()
-            except (EOFError, OSError) as err:
-                raise DeviceGoneError(f"simulated 360 camera: simulator gone ({err})") from err
+            status, detail = self._requests.ask(t_ns, RENDER_TIMEOUT_S)
             image = self._image
             if status != "ok" or image is None:
                 raise DeviceGoneError(f"simulated 360 camera: {detail or 'closed'}")
@@ -261,28 +257,18 @@ def serve_panorama(
 ) -> None:
     """Child side: answer render requests until ``stop`` or the parent goes away."""
     shm = shared_memory.SharedMemory(name=shm_name)
-    image: np.ndarray | None = None
+    view: list[np.ndarray] = []  # the image in shared memory, made at the first frame
+
+    def render_into(t_ns: int) -> None:
+        frame = render(t_ns)
+        if not view:
+            view.append(np.ndarray(frame.shape, dtype=np.uint8, buffer=shm.buf))
+        view[0][...] = frame
+
     try:
-        while not stop.is_set():
-            try:
-                if not conn.poll(0.1):
-                    continue
-                t_ns = conn.recv()
-            except (EOFError, OSError):
-                break
-            try:
-                frame = render(t_ns)
-                if image is None:
-                    image = np.ndarray(frame.shape, dtype=np.uint8, buffer=shm.buf)
-                image[...] = frame
-                reply: tuple[str, str | None] = ("ok", None)
-            except Exception as err:  # the parent's camera reports it (DeviceGoneError)
-                reply = ("error", f"{type(err).__name__}: {err}")
-            try:
-                conn.send(reply)
-            except (EOFError, OSError):
-                break
+        while not stop.is_set() and answer_one(conn, render_into):
+            pass
     finally:
-        image = None  # the view must go before the memory under it
+        view.clear()  # the view must go before the memory under it
         conn.close()
         shm.close()

@@ -33,6 +33,7 @@ from typing import Any, Final
 import numpy as np
 
 from robotd.config import Config
+from robotd.daemon.frame_pipe import FrameRequester, answer_one
 from robotd.daemon.simrobot import CameraUnplugged, chip_motion, sim_camera
 from robotd.errors import HardwareError
 from robotd.sensors.camera.base import DeviceGoneError
@@ -111,18 +112,12 @@ def _child_main(
                 name="sim-pano", daemon=True,
             )  # fmt: skip
             pano_thread.start()
-        while not stop.is_set():
-            try:
-                if not render_conn.poll(0.1):
-                    continue
-                t_ns = render_conn.recv()
-            except (EOFError, OSError):
-                break
-            try:
-                image[...] = robot.render(t_ns)
-                render_conn.send(("ok", None))
-            except Exception as err:
-                render_conn.send(("error", f"{type(err).__name__}: {err}"))
+
+        def render_into(t_ns: int) -> None:
+            image[...] = robot.render(t_ns)
+
+        while not stop.is_set() and answer_one(render_conn, render_into):
+            pass
         stop.set()
         if pano_thread is not None:
             pano_thread.join(RENDER_TIMEOUT_S)
@@ -154,6 +149,7 @@ class SimRobotProcess:
         self._last_truth: tuple[float, ...] = (0.0,) * STATE_FLOATS
         ctx = mp.get_context("spawn")
         self._render_conn, child_render = ctx.Pipe()
+        self._render_requests = FrameRequester(self._render_conn, "simulated camera")
         self._ctl_conn, child_ctl = ctx.Pipe()
         self._pano = PanoramaLink(cfg) if needs_panorama(cfg) else None
         pano_args = self._pano.child_args() if self._pano is not None else None
@@ -231,13 +227,7 @@ class SimRobotProcess:
     def render(self, t_ns: int) -> np.ndarray:
         """The frame at capture time ``t_ns`` (called by the camera's grab thread)."""
         with self._render_lock:
-            try:
-                self._render_conn.send(t_ns)
-                if not self._render_conn.poll(RENDER_TIMEOUT_S):
-                    raise DeviceGoneError("simulated camera: no frame from the simulator")
-                status, detail = self._render_conn.recv()
-            except (EOFError, OSError) as err:
-                raise DeviceGoneError(f"simulated camera: simulator gone ({err})") from err
+            status, detail = self._render_requests.ask(t_ns, RENDER_TIMEOUT_S)
             if status != "ok":
                 raise CameraUnplugged(f"simulated camera: {detail}")
             image = self._image
