@@ -265,7 +265,13 @@ class McuLink:
         self.stats.state = LinkState.CONNECTED
         self._connected.set()
         log.info("MCU link %s up: %s", self.port, self.identity)
-        await self._connected_loop(proto)
+        try:
+            await self._connected_loop(proto)
+        finally:
+            # However the session ended: the port lost, the MCU silent, a write that
+            # failed first (an unplug under load can fail the heartbeat before the
+            # transport reports the loss) or a re-handshake after a reboot that failed.
+            self.stats.disconnects += 1
 
     async def _handshake(self) -> None:
         assert self._transport is not None
@@ -334,7 +340,6 @@ class McuLink:
                 # The MCU rebooted (unsolicited IDENTITY): its config is back to defaults.
                 self._rebooted = False
                 await self._handshake()
-        self.stats.disconnects += 1
         raise LinkError(f"serial port {self.port} closed: {self.stats.last_error}")
 
     def _send_heartbeat(self) -> None:

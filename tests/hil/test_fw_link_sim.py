@@ -219,6 +219,8 @@ async def test_silent_mcu_drops_the_link_then_recovers():
         await until(lambda: link.stats.silences == 1, timeout_s=2.0)
         assert not link.connected or link.stats.state != LinkState.CONNECTED
         await until(lambda: link.connected and link.stats.connects >= 2, timeout_s=4.0)
+        # a session that ended on silence is a disconnect too (it was not counted before)
+        assert link.stats.disconnects == link.stats.connects - 1
 
 
 async def test_version_mismatch_is_reported_clearly():
