@@ -207,7 +207,8 @@ async def request(
 
     Raises TimeoutError when the exchange, send and reply, takes longer than ``timeout_s``
     (also what a robot that refuses our CURVE key looks like). A fresh REQ socket per call
-    keeps a lost reply from wedging the REQ state machine. ``curve``: this client's keys for a CURVE robot.
+    keeps a lost reply from wedging the REQ state machine. ``curve``: this client's keys
+    for a CURVE robot.
     """
     ctx = context or zmq.asyncio.Context.instance()
     sock = ctx.socket(zmq.REQ)
