@@ -2,6 +2,9 @@
 
 * ``vision.preprocess``: paper 3.1 on a rendered 640x360 frame -> the shipped model's input;
 * ``vision.compass``: the field-line compass (robotd.vision.compass) on the same frame;
+* ``vision.linefit``: the line fit's position (robotd.vision.linefit) on the same frame,
+  with the compass sharing its top-down warp, from a prior 0.15 m off, as the daemon runs
+  them together;
 * ``vision.cnn.shipped``: onnxruntime on the shipped model (config threads), one frame;
 * ``vision.pipeline.shipped``: ``CnnLocalizer.infer`` end to end (pre-processing, heading
   encoding, onnxruntime, probabilities -> position);
@@ -33,12 +36,16 @@ PAPER_PX = 360
 CACHE = Path(os.environ.get("ROBOTD_BENCH_CACHE", Path(tempfile.gettempdir()) / "robotd-bench"))
 
 
+FRAME_POSE = (2.0, 3.0, 0.7)  # where the benchmark's frame is rendered (m, m, rad)
+
+
 def _frame(cfg: Config) -> np.ndarray:
     """One rendered omni frame (the simulator; a flat green disc if it is absent)."""
     try:
         from robotd.sim.omni import OmniRenderer
 
-        return OmniRenderer(cfg, seed=99).render(2.0, 3.0, 0.7, rng=np.random.default_rng(1))
+        x, y, th = FRAME_POSE
+        return OmniRenderer(cfg, seed=99).render(x, y, th, rng=np.random.default_rng(1))
     except ImportError:
         import cv2
 
@@ -134,6 +141,16 @@ def _compass() -> Callable[[], Any]:
     return lambda: compass.measure(frame)
 
 
+def _linefit() -> Callable[[], Any]:
+    from robotd.vision.linefit import FieldLines
+
+    cfg = Config()
+    lines, frame = FieldLines.from_config(cfg), _frame(cfg)
+    assert lines is not None  # both are on by default
+    x, y, th = FRAME_POSE
+    return lambda: lines.read(frame, (x + 0.1, y - 0.11, th))
+
+
 def _cnn_shipped() -> Callable[[], Any]:
     loc = _localizer()
     img, _ = loc.prepare(_frame(Config()), 0.7)
@@ -157,6 +174,7 @@ def stages() -> list[Stage]:
     return [
         Stage("vision.preprocess", _preprocess, n=300, warmup=10),
         Stage("vision.compass", _compass, n=300, warmup=10),
+        Stage("vision.linefit", _linefit, n=300, warmup=10),
         Stage("vision.cnn.shipped", _cnn_shipped, n=500, warmup=20, extra=_shipped_facts),
         Stage("vision.pipeline.shipped", _pipeline, n=300, warmup=10),
         Stage(

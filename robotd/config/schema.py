@@ -147,6 +147,13 @@ class VisionSection:
         10.0, min=0.1, max=120.0,
         doc="the daemon reads the line compass on at most this many frames a second",
     )  # fmt: skip
+    line_fit: bool = opt(
+        True, doc="position from the field lines near a known prior (robotd.vision.linefit)"
+    )
+    line_fit_floor_m: float = opt(
+        0.045, min=0.001, max=1.0,
+        doc="line fix std every point shares (the mirror centre's error; sim: 3 px jitter)",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -209,6 +216,21 @@ class FusionSection:
     line_heading_max_prior_deg: float = opt(
         10.0, min=0.1, max=40.0,
         doc="no line-compass heading while the filter's heading std exceeds this (90° ambiguity)",
+    )  # fmt: skip
+    line_fit_max_prior_m: float = opt(
+        0.25, min=0.01, max=5.0,
+        doc="no line fix while the filter's position std exceeds this (it could lock on a wrong line)",
+    )  # fmt: skip
+    line_fit_disputed_after: int = opt(
+        2, min=0, max=100,
+        doc="no line fix while this many CNN fixes in a row disagreed with the filter; 0 = never",
+    )  # fmt: skip
+    line_velocity_coupling_slip: float = opt(
+        1.0, min=0.0, max=1.0, doc="gain factor of a line fix on the velocity while slipping"
+    )
+    line_velocity_coupling_grip: float = opt(
+        0.0, min=0.0, max=1.0,
+        doc="... and outside a slip episode (the wheels measure the velocity far better)",
     )  # fmt: skip
     history_s: float = opt(1.0, min=0.05, max=10.0, doc="replay window for delayed measurements")
     init_sigma_m: float = opt(3.0, min=0.001, doc="position std before any fix")

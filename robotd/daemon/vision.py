@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
     from robotd.sensors.camera.base import Frame, FrameSource
     from robotd.vision.cnn import CnnLocalizer, CnnResult
-    from robotd.vision.compass import CompassReading, LineCompass
+    from robotd.vision.linefit import FieldLines, FrameLines
 
 log = logging.getLogger(__name__)
 
@@ -76,15 +76,17 @@ def _timed_infer(
     return result, time.thread_time() - c0
 
 
-def _infer_and_compass(
-    localizer: CnnLocalizer, compass: LineCompass | None, image: np.ndarray, theta_f: float
-) -> tuple[CnnResult, float, CompassReading | None]:
-    """:func:`_timed_infer`, then the line compass on the same frame (both off the loop)."""
-    result, cpu_s = _timed_infer(localizer, image, theta_f)
-    reading = None
-    if compass is not None and image.shape[:2] == compass.frame_shape:
-        reading = compass.measure(image)
-    return result, cpu_s, reading
+def _infer_and_lines(
+    localizer: CnnLocalizer, lines: FieldLines | None, image: np.ndarray,
+    prior: tuple[float, float, float], want_compass: bool,
+) -> tuple[CnnResult, float, FrameLines | None]:  # fmt: skip
+    """:func:`_timed_infer` with the filter's heading of ``prior`` (x, y, θ; m, m, rad at
+    the frame's capture), then the field lines of the same frame (all off the loop)."""
+    result, cpu_s = _timed_infer(localizer, image, prior[2])
+    read = None
+    if lines is not None and image.shape[:2] == lines.frame_shape:
+        read = lines.read(image, prior, compass=want_compass)
+    return result, cpu_s, read
 
 
 def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
@@ -117,11 +119,11 @@ class VisionTask:
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
         self.compass_runs = 0  # frames given to the line compass (vision.line_compass_hz)
         self.line_headings = 0  # line-compass headings the EKF accepted
-        self.compass: LineCompass | None = None
-        if cfg.vision.line_compass:
-            from robotd.vision.compass import LineCompass
+        self.line_fixes = 0  # line-fit positions the EKF accepted
+        from robotd.vision.linefit import FieldLines
 
-            self.compass = LineCompass.from_config(cfg)
+        # The compass and the line fit (robotd.vision.linefit), or None with both off.
+        self.lines: FieldLines | None = FieldLines.from_config(cfg) if self.enabled else None
         self._next_model_try = 0.0
         self._next_compass_ns = 0  # capture time from which the next frame gets the compass
 
@@ -203,19 +205,25 @@ class VisionTask:
         assert self.localizer is not None and self._executor is not None
         d = self.daemon
         comp = d.health.component("vision")
-        theta_f = d.ekf.estimate(frame.t_ns).theta
+        prior = d.ekf.estimate(frame.t_ns)
+        theta_f = prior.theta
         start_ns = time.monotonic_ns()
         loop = asyncio.get_running_loop()
         # The heading drifts by hundredths of a degree a second: ~10 compass readings a
         # second bound it, and the other frames reach the pose without the ~1 ms it costs.
-        compass = None
-        if self.compass is not None and frame.t_ns >= self._next_compass_ns:
-            compass = self.compass
+        # The line fit (position) runs on every frame.
+        want_compass = False
+        lines = self.lines
+        if lines is not None and lines.use_compass and frame.t_ns >= self._next_compass_ns:
+            want_compass = True
             self.compass_runs += 1
             self._next_compass_ns = frame.t_ns + round(1e9 / self.cfg.vision.line_compass_hz)
-        result, infer_cpu_s, reading = await loop.run_in_executor(
-            self._executor, _infer_and_compass, self.localizer, compass, frame.image, theta_f
-        )
+        result, infer_cpu_s, read = await loop.run_in_executor(
+            self._executor, _infer_and_lines, self.localizer, lines, frame.image,
+            (prior.x, prior.y, prior.theta), want_compass,
+        )  # fmt: skip
+        reading = None if read is None else read.compass
+        line_fix = None if read is None else read.fix
         done_ns = time.monotonic_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.
         await d.motion.loop.clear_ahead(LOOP_WORK_S)
@@ -228,12 +236,16 @@ class VisionTask:
         # time and at most the executor thread's CPU for the whole call.
         self.onnx_s_total += min(result.infer_s, infer_cpu_s)
         accepted = False
-        if reading is not None or result.usable:
+        if reading is not None or line_fix is not None or result.usable:
             d.feed.flush(until_ns=frame.t_ns)  # the fixes land in time order, no replay
         if reading is not None:  # θ ≡ -ψ (mod 90°): robotd.vision.compass
             ok = d.ekf.update_heading_mod(frame.t_ns, -reading.psi_rad, reading.sigma_rad)
             self.line_headings += int(ok)
             comp.tick("line_headings", 1 if ok else 0)
+        if line_fix is not None:
+            ok = d.ekf.update_line_position(frame.t_ns, line_fix.xy, line_fix.cov)
+            self.line_fixes += int(ok)
+            comp.tick("line_fixes", 1 if ok else 0)
         if result.usable:
             # update_cnn fuses the local mode with its local covariance; the whole-field
             # spread of result.cov is too wide to gate a wrong cell (robotd/fusion/vision.py).

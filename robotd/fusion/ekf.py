@@ -155,17 +155,27 @@ class PoseEkf(VisionFixes):
         Returns True when accepted, False when the Mahalanobis gate refused it (or it is
         older than the history). Raises ValueError for a malformed ``xy``/``cov2``.
         """
-        z = np.asarray(xy, dtype=np.float64).reshape(-1)
-        r = np.asarray(cov2, dtype=np.float64)
-        if (
-            z.shape != (2,)
-            or r.shape != (2, 2)
-            or not (np.all(np.isfinite(z)) and np.all(np.isfinite(r)))
-        ):
-            raise ValueError(
-                f"position fix needs finite xy (2,) and cov2 (2, 2); got {xy!r}, {cov2!r}"
-            )
-        return self._add("pos", t_ns, (z, 0.5 * (r + r.T), source))
+        z, r = _position_input(xy, cov2, "position fix")
+        return self._add("pos", t_ns, (z, r, source))
+
+    def update_line_position(
+        self, t_ns: int, xy: Any, cov2: Any, source: str = "line_fix"
+    ) -> bool:  # fmt: skip
+        """A position from the field lines near the prior (:mod:`robotd.vision.linefit`):
+        field-frame xy (m) with its 2x2 covariance (m²), for a frame captured at ``t_ns``.
+
+        Unlike a CNN fix it is precise (centimetres across the lines seen) but only local:
+        it is refused while the filter's position std exceeds ``line_fit_max_prior_m``
+        (the fit started from a prior that far off may have locked on the wrong line) and by
+        the ``gate_chi2`` gate. While slipping it corrects the velocity too
+        (``line_velocity_coupling_slip``), which is what it is for: a shove the
+        accelerometer clipped leaves a velocity error that the 0.75 m cells see only when
+        the cell changes. With grip the wheels carry the velocity
+        (``line_velocity_coupling_grip``, 0 by default).
+        Returns True when accepted. Raises ValueError for a malformed ``xy``/``cov2``.
+        """
+        z, r = _position_input(xy, cov2, "line fix")
+        return self._add("line_fix", t_ns, (z, r, source))
 
     def update_cnn(self, t_ns: int, probs: Any, source: str = "cnn") -> bool:
         """A CNN result (class probabilities over the grid) for a frame captured at ``t_ns``.
@@ -418,6 +428,20 @@ class PoseEkf(VisionFixes):
             self._update(m.H_HEADING, hx, np.array([heading]), rh, m.residual_heading, None)
         self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
         return ok
+
+
+def _position_input(xy: Any, cov2: Any, what: str) -> tuple[FloatArray, FloatArray]:
+    """``xy`` and ``cov2`` as a finite (2,) vector and a symmetric finite (2, 2) matrix;
+    ValueError naming ``what`` otherwise."""
+    z = np.asarray(xy, dtype=np.float64).reshape(-1)
+    r = np.asarray(cov2, dtype=np.float64)
+    if (
+        z.shape != (2,)
+        or r.shape != (2, 2)
+        or not (np.all(np.isfinite(z)) and np.all(np.isfinite(r)))
+    ):
+        raise ValueError(f"{what} needs finite xy (2,) and cov2 (2, 2); got {xy!r}, {cov2!r}")
+    return z, 0.5 * (r + r.T)
 
 
 def _rails(accel: Any) -> int:

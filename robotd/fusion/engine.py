@@ -148,6 +148,14 @@ class EkfEngine:
         self._vision_damp_slip[[m.U, m.V]] = params.vision_velocity_coupling_slip
         self._vision_damp_calm = self._vision_damp.copy()
         self._vision_damp_calm[[m.U, m.V]] = params.vision_velocity_coupling_calm
+        # Line fixes (robotd.vision.linefit) are precise enough to measure the velocity a
+        # clipped hit left wrong, while slipping; with grip the wheels measure it better,
+        # and a 5 cm fix taken while the velocity is uncertain (odometry late on a loaded
+        # machine) would kick it by tenths of a m/s.
+        self._line_damp_slip = self._vision_damp.copy()
+        self._line_damp_slip[[m.U, m.V]] = params.line_velocity_coupling_slip
+        self._line_damp_grip = self._vision_damp.copy()
+        self._line_damp_grip[[m.U, m.V]] = params.line_velocity_coupling_grip
         # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
         # bias-heading correlation it also rewrites the heading as if the new bias had held
         # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.

@@ -120,6 +120,14 @@ class KidnapDetector:
         mad = float(np.median(np.abs(mirror - med), axis=0).max())
         return bool(np.hypot(*med) < self.mirror_tol_m and mad <= offset_spread)
 
+    def disputing(self, n: int) -> bool:
+        """True when each of the last ``n`` fixes observed (n >= 1, within the window)
+        disagreed with the filter: its position is in question (a kidnapping not yet
+        found, a push), and a local search from it (the line fit) would look in the wrong place."""
+        if n <= 0 or len(self._log) < n:
+            return False
+        return not any(row[1] for row in list(self._log)[-n:])
+
     def reset(self) -> None:
         """Forget the window (after a re-initialisation or ``set_pose``)."""
         self._log.clear()

@@ -96,6 +96,22 @@ class VisionFixes(PoseResets):
                 self._shift(ev.shift)
         return ok
 
+    def _apply_line_fix(self, ev: Event, first: bool) -> bool:
+        z, r, _source = ev.data
+        kf, p = self._kf, self.params
+        if float(np.linalg.eigvalsh(kf.P[:2, :2])[-1]) > p.line_fit_max_prior_m**2:
+            return False  # the fit's search started from a prior this uncertain
+        if self._kidnap.disputing(p.line_fit_disputed_after):
+            # The CNN disagrees with the prior the fit searched around: after a kidnapping
+            # the fits match markings near the old place, and while slipping each would
+            # also move the velocity the re-initialisation then keeps.
+            return False
+        damp = self._line_damp_slip if self._slip.active else self._line_damp_grip
+        ok, _ = self._update(
+            m.H_POS, kf.x[:2].copy(), z, r, m.residual_plain, p.gate_chi2, damp=damp
+        )
+        return ok
+
     def _apply_heading_mod(self, ev: Event, first: bool) -> bool:
         theta, sigma, period, _source = ev.data
         kf, p = self._kf, self.params

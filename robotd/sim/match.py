@@ -82,6 +82,7 @@ class _Pending:
     result: Any
     true_xy: tuple[float, float]
     compass: Any = None  # the line compass's reading of the same frame (or None)
+    line_fix: Any = None  # the line fit's position from the same frame (or None)
 
 
 @dataclass
@@ -158,14 +159,14 @@ class _MatchRig:
         from robotd.sim.omni import OmniRenderer
         from robotd.sim.world import World
         from robotd.vision.cnn import CnnLocalizer
-        from robotd.vision.compass import LineCompass
+        from robotd.vision.linefit import FieldLines
 
         self.cfg, self.duration_s, self.seed = cfg, duration_s, seed
         rng = np.random.default_rng([seed, 0x3A7C])
         self.ref, self.kidnap = _reference(seed, duration_s, rng)
         self.cnn = CnnLocalizer.from_config(cfg)
         self.renderer = OmniRenderer(cfg, seed)
-        self.compass = LineCompass.from_config(cfg) if cfg.vision.line_compass else None
+        self.lines = FieldLines.from_config(cfg)
         self.world = World(cfg, seed)
         self.clock = ManualClock(T0_NS)
         self.mcu = McuModel(
@@ -430,17 +431,22 @@ class _MatchRig:
         obstacles = list(getattr(self.world, "obstacles", ()))
         ball = getattr(self.world, "ball", None)
         image = self.renderer.render(x, y, th, obstacles=obstacles, ball=ball)
-        heading = self.ekf.estimate(t_ns).theta  # the line mark uses the filter's θ_f
-        result = self.cnn.infer(image, heading)
+        e = self.ekf.estimate(t_ns)
+        result = self.cnn.infer(image, e.theta)  # the line mark uses the filter's θ_f
         self.trace.infer_s.append(result.infer_s)
-        reading = self.compass.measure(image) if self.compass is not None else None
+        lines = None if self.lines is None else self.lines.read(image, (e.x, e.y, e.theta))
         self.pending.append(
-            _Pending(t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y), reading)
-        )
+            _Pending(
+                t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y),
+                None if lines is None else lines.compass, None if lines is None else lines.fix,
+            )
+        )  # fmt: skip
 
     def _deliver(self, p: _Pending) -> None:
         if p.compass is not None:
             self.ekf.update_heading_mod(p.t_capture_ns, -p.compass.psi_rad, p.compass.sigma_rad)
+        if p.line_fix is not None:
+            self.ekf.update_line_position(p.t_capture_ns, p.line_fix.xy, p.line_fix.cov)
         r = p.result
         try:
             true_cell = self.grid.cell_of(*p.true_xy)

@@ -16,6 +16,8 @@ Definitions (all from the 100 Hz trace of true and estimated pose):
   ``false_reinits``: re-initialisations that left the position further off than before;
 - ``vision_reject_frac``: share of usable CNN fixes the EKF's gate refused;
 - ``line_headings`` / ``line_headings_refused``: line-compass headings the EKF used / refused;
+  ``line_fixes`` / ``line_fixes_refused``: line-fit positions the EKF used / refused (frames
+  whose lines did not fix the position are in neither);
   ``cnn_cell_accuracy``: share of frames whose arg-max cell was the true cell;
   ``cnn_fix_rmse_m``: the raw CNN position error, to compare the fused one with.
 """
@@ -162,6 +164,10 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         # filter's heading too uncertain to pick the 90° candidate).
         "line_headings": trace.ekf_stats.get("accepted", {}).get("lines", 0),
         "line_headings_refused": trace.ekf_stats.get("rejected", {}).get("lines", 0),
+        # Line-fit positions (robotd.vision.linefit): used, and refused (gate, or the
+        # filter's position too uncertain for a local fit).
+        "line_fixes": trace.ekf_stats.get("accepted", {}).get("line_fix", 0),
+        "line_fixes_refused": trace.ekf_stats.get("rejected", {}).get("line_fix", 0),
         "wall_s": trace.wall_s,
         "realtime_factor": trace.duration_s / trace.wall_s if trace.wall_s > 0 else math.nan,
     }

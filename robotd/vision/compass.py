@@ -121,6 +121,7 @@ class LineCompass:
         outer = range_m - 1.5 * cell_m
         self._mask = ((d >= inner) & (d <= outer)).astype(np.float32)
         self.size = n
+        self.cell_m = float(cell_m)
         # The (height, width) the frames are expected at, when known (from_config).
         self.frame_shape: tuple[int, int] | None = None
 
@@ -134,6 +135,11 @@ class LineCompass:
         compass.frame_shape = (cfg.camera.height, cfg.camera.width)
         return compass
 
+    @property
+    def ring_mask(self) -> npt.NDArray[np.float32]:
+        """1 where the grid's cells are trusted (between the inner and outer range), else 0."""
+        return self._mask
+
     def whiteness(self, frame_bgr: U8Image) -> npt.NDArray[np.float32]:
         """The top-down whiteness grid (float32, rows along +y_r, columns along +x_r)."""
         top = cv2.remap(
@@ -145,9 +151,13 @@ class LineCompass:
 
     def measure(self, frame_bgr: U8Image) -> CompassReading | None:
         """The reading for one BGR frame, or None when too few straight lines show."""
+        return self.measure_white(self.whiteness(frame_bgr))
+
+    def measure_white(self, white_grid: npt.NDArray[np.float32]) -> CompassReading | None:
+        """:meth:`measure` on a frame's :meth:`whiteness` grid (shared with the line fit)."""
         # A light blur and Scharr's kernel: Sobel's 3x3 has ~1° of direction error that
         # depends on the edge's angle to the grid (measured: 0.75° vs 0.24° rms here).
-        white = cv2.GaussianBlur(self.whiteness(frame_bgr), (5, 5), 1.0)
+        white = cv2.GaussianBlur(white_grid, (5, 5), 1.0)
         gx = cv2.Scharr(white, cv2.CV_32F, 1, 0)
         gy = cv2.Scharr(white, cv2.CV_32F, 0, 1)
         mag = cv2.magnitude(gx, gy) * self._mask

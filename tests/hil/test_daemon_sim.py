@@ -164,6 +164,11 @@ async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -
         assert runs >= 0.25 * results, (runs, results)
         # the EKF takes headings from it (it may refuse some: gate, calibration)
         assert 1 <= headings <= runs, (headings, runs)
+        # and the line fit, on every frame, positions once the CNN has placed the robot
+        await until(lambda: d.vision.line_fixes >= 5, timeout_s=3 * WAIT_S, what="line fixes")
+        x, y, _th = d.sim.pose if d.sim is not None else (math.nan, math.nan, 0.0)
+        e = d.ekf.estimate()
+        assert math.hypot(e.x - x, e.y - y) < 0.3, (e.x, e.y, x, y)
 
 
 async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path) -> None:

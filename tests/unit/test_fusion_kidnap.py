@@ -92,3 +92,17 @@ def test_a_mirror_cell_streak_is_not_a_kidnapping_but_a_real_jump_is() -> None:
         z = est + np.array([2.5, 3.0]) + rng.normal(0, 0.1, 2)
         out = det.observe(k * 80 * MS, z - est, False, z) or out
     assert out is not None and out.offset_xy == pytest.approx((2.5, 3.0), abs=0.2)
+
+
+def test_disputing_means_the_last_fixes_all_disagreed() -> None:
+    det = detector()
+    assert not det.disputing(2)  # nothing seen yet
+    det.observe(0, np.array([0.05, 0.0]), True)
+    det.observe(80 * MS, np.array([2.0, 0.0]), False)
+    assert det.disputing(1) and not det.disputing(2)
+    det.observe(160 * MS, np.array([0.5, 0.0]), True)  # accepted but half a cell off
+    assert det.disputing(2)
+    det.observe(240 * MS, np.array([0.1, 0.0]), True)
+    assert not det.disputing(1) and not det.disputing(0)
+    det.reset()
+    assert not det.disputing(1)

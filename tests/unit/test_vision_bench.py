@@ -13,6 +13,7 @@ def test_stage_names() -> None:
     assert names == [
         "vision.preprocess",
         "vision.compass",
+        "vision.linefit",
         "vision.cnn.shipped",
         "vision.pipeline.shipped",
         "vision.cnn360.fp32",
@@ -28,5 +29,7 @@ def test_shipped_stages_run_once() -> None:
     assert probs.shape == (1, 108) and np.isclose(probs.sum(), 1.0, atol=1e-4)
     result = by_name["vision.pipeline.shipped"].setup()()
     assert 0 <= result.cell < 108
+    lines = by_name["vision.linefit"].setup()()
+    assert lines.compass is not None and lines.fix is not None  # a frame with lines, 0.15 m off
     facts = by_name["vision.cnn.shipped"].extra()
     assert facts["input_px"] >= 61

@@ -1,0 +1,355 @@
+"""Position from the field lines near the robot: a local fit of the markings under it.
+
+The CNN names one of 108 cells of 0.75 m, a resolution that a shove by another robot
+outruns (docs/FUSION.md: a clipped hit leaves the velocity wrong by a metre a second and
+the cell-level fixes see it only when the cell changes). The white markings the omni
+camera sees within ~2.5 m fix the position to centimetres across each line, given a prior
+good to a few decimetres: the method of the RoboCup middle-size teams (the Tribots' "perfect
+match", Lauer, Lange and Riedmiller 2005), here in its simplest form. This is a tracker,
+not a global localizer: the CNN and the kidnap test stay in charge of *where on the field*;
+the lines only refine a prior that is already near. Not in either seed paper.
+
+Method, per frame (robot frame x_r right, y_r forward; field frame F; heading θ is the
+direction of +y_r in F, so a robot-frame vector turns into F by θ - 90°):
+
+1. line points: the compass's top-down whiteness grid (:meth:`LineCompass.whiteness`),
+   minus its blur (a top-hat: thin bright structures only), over a threshold relative to
+   its own 99th percentile (exposure varies), inside the compass's ring;
+2. the points go into F through the prior pose; the heading is the filter's (gyro and
+   compass know it to a fraction of a degree, so it is not fitted);
+3. a coarse search over translations within ``search_m`` of the prior scores each with
+   a robust (Cauchy) cost of the points' distances to the nearest marking, read from a
+   distance map of the field precomputed at ``map_res_m``;
+4. Gauss-Newton with iteratively reweighted least squares refines the best translation on
+   the bilinearly sampled map and its gradient;
+5. the covariance is the inverse information of the inliers, scaled by ``sigma_m`` per
+   independent point (neighbouring points of one line share their error); along a
+   direction no visible line constrains it is large, as it should be;
+6. refused (None) with too few inliers, or when a second basin of the coarse search
+   lies further than ``alias_m`` from the best one *across* the lines and scores nearly
+   as well (two parallel markings the prior cannot tell apart).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from robotd.config.schema import Config
+from robotd.field import FieldGeometry, field_preset
+from robotd.vision.compass import CompassReading, LineCompass, U8Image
+
+FloatArray = npt.NDArray[np.float64]
+F32Array = npt.NDArray[np.float32]
+
+MAP_MARGIN_M = 0.5  # the distance map reaches this far past the carpet
+MAP_CLIP_M = 0.5  # distances beyond this are all "far" (the robust cost is flat there)
+MAP_RES_M = 0.02  # the distance map's cell (m)
+REMAP_ROW = 4096  # sample points per row of the remap maps
+
+
+@dataclass(frozen=True)
+class LineFix:
+    """One frame's position from the lines.
+
+    ``xy``: field-frame position (m); ``cov``: its 2x2 covariance (m²); ``inliers``: points
+    within ``inlier_m`` of a marking after the fit; ``share``: their fraction of the points;
+    ``shift_m``: distance from the prior (m).
+    """
+
+    xy: tuple[float, float]
+    cov: FloatArray
+    inliers: int
+    share: float
+    shift_m: float
+
+
+@dataclass(frozen=True)
+class DistanceMap:
+    """Distance (m, clipped at MAP_CLIP_M) to the nearest marking's centre line on a grid
+    over the carpet, and its gradient; cell (i, j) centre at (x0 + (j+0.5)·res, y0 + (i+0.5)·res)."""
+
+    x0: float
+    y0: float
+    res: float
+    d: F32Array
+    gx: F32Array
+    gy: F32Array
+
+    @classmethod
+    def of(cls, fld: FieldGeometry, res_m: float) -> DistanceMap:
+        """The map of field ``fld`` at ``res_m`` per cell (computed once; ~0.3 s)."""
+        cx0, cy0, cx1, cy1 = fld.carpet
+        x0, y0 = cx0 - MAP_MARGIN_M, cy0 - MAP_MARGIN_M
+        nx = math.ceil((cx1 - cx0 + 2 * MAP_MARGIN_M) / res_m)
+        ny = math.ceil((cy1 - cy0 + 2 * MAP_MARGIN_M) / res_m)
+        xs = x0 + (np.arange(nx) + 0.5) * res_m
+        ys = y0 + (np.arange(ny) + 0.5) * res_m
+        d = np.empty((ny, nx), dtype=np.float32)
+        for i in range(0, ny, 64):  # in bands: the full outer product would be ~0.5 GB
+            gx_, gy_ = np.meshgrid(xs, ys[i : i + 64])
+            d[i : i + 64] = np.minimum(fld.distance_to_lines(gx_, gy_), MAP_CLIP_M)
+        gy, gx = np.gradient(d, res_m)
+        return cls(x0, y0, res_m, d, gx.astype(np.float32), gy.astype(np.float32))
+
+    def sample(self, x: FloatArray, y: FloatArray) -> tuple[F32Array, F32Array, F32Array]:
+        """Bilinear (distance, d/dx, d/dy) at field points (m); MAP_CLIP_M off the map."""
+        n = int(np.size(x))
+        # cv2.remap wants maps under 32767 a side: the points as rows of REMAP_ROW.
+        rows = -(-n // REMAP_ROW)
+        mx = np.full(rows * REMAP_ROW, -1e4, dtype=np.float32)
+        my = np.full(rows * REMAP_ROW, -1e4, dtype=np.float32)
+        mx[:n] = (np.ravel(x) - self.x0) / self.res - 0.5
+        my[:n] = (np.ravel(y) - self.y0) / self.res - 0.5
+        mx2, my2 = mx.reshape(rows, REMAP_ROW), my.reshape(rows, REMAP_ROW)
+        out: list[F32Array] = []
+        for grid, far in ((self.d, MAP_CLIP_M), (self.gx, 0.0), (self.gy, 0.0)):
+            v = cv2.remap(
+                grid, mx2, my2, cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT, borderValue=far,
+            )  # fmt: skip
+            out.append(np.asarray(v, dtype=np.float32).reshape(-1)[:n])
+        return out[0], out[1], out[2]
+
+
+@lru_cache(maxsize=4)
+def _distance_map(preset: str, res_m: float) -> DistanceMap:
+    return DistanceMap.of(field_preset(preset), res_m)
+
+
+class LinePositionFit:
+    """Measures :class:`LineFix` es from the compass's whiteness grid; see the module docstring.
+
+    Args:
+        compass: the line compass whose top-down grid (cells, ring mask) the points come from.
+        dmap: the field's distance map.
+        search_m: half-width of the coarse search square around the prior (m).
+        step_m: the coarse search's step (m).
+        kernel_m: the Cauchy cost's scale (m): points further off count less and less.
+        inlier_m: a point this near a marking after the fit is an inlier (m).
+        sigma_m: the error of one independent point across its line (m).
+        correlated: how many neighbouring points share one error (the point term of the
+            covariance is multiplied by it).
+        floor_m: an error every point shares (m, per axis): the mirror centre's offset in
+            the frame moves all of them alike, and more points do not average it out.
+        min_inliers: fewer inliers and the frame is refused.
+        min_share: a smaller inlier share and the frame is refused.
+        alias_m: a second basin this far across the lines from the best one is an alias.
+        alias_ratio: ... and refused when its cost is within this fraction of the best's
+            gain over the prior's worst.
+        max_points: the points are thinned to at most this many (speed).
+    """
+
+    def __init__(
+        self,
+        compass: LineCompass,
+        dmap: DistanceMap,
+        *,
+        search_m: float = 0.32,
+        step_m: float = 0.04,
+        kernel_m: float = 0.08,
+        inlier_m: float = 0.06,
+        sigma_m: float = 0.03,
+        correlated: float = 8.0,
+        floor_m: float = 0.045,
+        min_inliers: int = 60,
+        min_share: float = 0.5,
+        alias_m: float = 0.15,
+        alias_ratio: float = 0.25,
+        max_points: int = 400,
+    ) -> None:
+        if not (0 < step_m <= search_m and kernel_m > 0 and sigma_m > 0 and max_points > 0):
+            raise ValueError(
+                "line fit: need 0 < step_m <= search_m, kernel_m > 0, sigma_m > 0 and "
+                f"max_points > 0; got {step_m}, {search_m}, {kernel_m}, {sigma_m}, {max_points}"
+            )
+        self.compass = compass
+        self.dmap = dmap
+        n = compass.size
+        c = (np.arange(n) + 0.5 - n / 2) * compass.cell_m
+        self._xr, self._yr = np.meshgrid(c, c)  # same layout as the whiteness grid
+        self._ring = compass.ring_mask > 0
+        k = round(search_m / step_m)
+        off = np.arange(-k, k + 1) * step_m
+        ox, oy = np.meshgrid(off, off)
+        self._offsets = np.stack([ox.ravel(), oy.ravel()], axis=1)
+        self._side = 2 * k + 1
+        self._step = float(step_m)
+        self.kernel_m = float(kernel_m)
+        self.inlier_m = float(inlier_m)
+        self.sigma_m = float(sigma_m)
+        self.correlated = float(correlated)
+        self.floor_m = float(floor_m)
+        self.min_inliers = int(min_inliers)
+        self.min_share = float(min_share)
+        self.alias_m = float(alias_m)
+        self.alias_ratio = float(alias_ratio)
+        self.max_points = int(max_points)
+
+    @classmethod
+    def for_field(
+        cls, compass: LineCompass, preset: str, res_m: float = MAP_RES_M
+    ) -> LinePositionFit:
+        """A fit on the named field preset's markings (the map is cached per preset)."""
+        return cls(compass, _distance_map(preset, float(res_m)))
+
+    def points(self, white: F32Array) -> tuple[FloatArray, FloatArray]:
+        """Robot-frame line points (x_r, y_r; m) of one whiteness grid, thinned."""
+        top = white - cv2.GaussianBlur(white, (0, 0), 4.0)
+        inside = top[self._ring]
+        if inside.size == 0:
+            return np.empty(0), np.empty(0)
+        thr = max(12.0, 0.35 * float(np.percentile(inside, 99.5)))
+        iy, ix = np.nonzero((top > thr) & self._ring)
+        if iy.size > self.max_points:
+            keep = np.linspace(0, iy.size - 1, self.max_points).astype(np.intp)
+            iy, ix = iy[keep], ix[keep]
+        return self._xr[iy, ix].astype(np.float64), self._yr[iy, ix].astype(np.float64)
+
+    def _cost(self, d: npt.ArrayLike) -> FloatArray:
+        d2 = np.square(np.asarray(d, dtype=np.float64)) / self.kernel_m**2
+        return np.log1p(d2)
+
+    def fit(self, white: F32Array, prior_xy: tuple[float, float], theta: float) -> LineFix | None:
+        """The position fix for one whiteness grid, from the prior position (m, frame F) and
+        heading θ (rad); None when the lines do not fix it (see the module docstring)."""
+        xr, yr = self.points(white)
+        if xr.size < self.min_inliers:
+            return None
+        a = theta - math.pi / 2
+        ca, sa = math.cos(a), math.sin(a)
+        px = prior_xy[0] + ca * xr - sa * yr  # the points in F at the prior
+        py = prior_xy[1] + sa * xr + ca * yr
+        best, second = self._search(px, py)
+        t = self._refine(px, py, best)
+        d, gx, gy = self.dmap.sample(px + t[0], py + t[1])
+        inl = np.abs(d) < self.inlier_m
+        n_in = int(inl.sum())
+        share = n_in / xr.size
+        if n_in < self.min_inliers or share < self.min_share:
+            return None
+        j = np.stack([gx[inl], gy[inl]], axis=1).astype(np.float64)
+        info = j.T @ j  # unit-gradient rows: how many points constrain each direction
+        evals, evecs = np.linalg.eigh(info)
+        across = evecs[:, 1]  # the best-constrained direction
+        if abs(float(np.dot(t - best, across))) > 2.0 * self._step:
+            return None  # the refinement left the coarse basin across the lines
+        if second is not None and abs(float(np.dot(second - best, across))) > self.alias_m:
+            return None
+        var = self.sigma_m**2 * self.correlated
+        cov = evecs @ np.diag(var / np.maximum(evals, 1e-3) + self.floor_m**2) @ evecs.T
+        xy = (prior_xy[0] + float(t[0]), prior_xy[1] + float(t[1]))
+        return LineFix(xy, cov, n_in, share, float(math.hypot(t[0], t[1])))
+
+    def _search(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """The coarse search: the best offset and, if any, a rival basin's (m)."""
+        ox, oy = self._offsets[:, 0], self._offsets[:, 1]
+        d, _, _ = self.dmap.sample(
+            (px[None, :] + ox[:, None]).ravel(), (py[None, :] + oy[:, None]).ravel()
+        )
+        cost = self._cost(d).reshape(len(ox), -1).sum(axis=1)
+        i_best = int(np.argmin(cost))
+        grid = cost.reshape(self._side, self._side)
+        # Basins: cells no neighbour beats (3x3), other than the best one.
+        pad = np.pad(grid, 1, constant_values=np.inf)
+        neigh = np.min(
+            [pad[1 + di : 1 + di + self._side, 1 + dj : 1 + dj + self._side]
+             for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)],
+            axis=0,
+        )  # fmt: skip
+        minima = np.flatnonzero((grid <= neigh).ravel())
+        worst = float(cost.max())
+        gain = worst - float(cost[i_best])
+        rivals = [
+            i for i in minima
+            if i != i_best and cost[i] - cost[i_best] <= self.alias_ratio * gain
+        ]  # fmt: skip
+        best = self._offsets[i_best]
+        if not rivals:
+            return best, None
+        far = max(rivals, key=lambda i: float(np.hypot(*(self._offsets[i] - best))))
+        return best, self._offsets[far]
+
+    def _refine(self, px: FloatArray, py: FloatArray, start: FloatArray) -> FloatArray:
+        """Gauss-Newton with Cauchy weights from ``start``; the offset (m)."""
+        t = start.astype(np.float64).copy()
+        c2 = self.kernel_m**2
+        for _ in range(8):
+            d, gx, gy = self.dmap.sample(px + t[0], py + t[1])
+            d64 = d.astype(np.float64)
+            w = 1.0 / (1.0 + d64 * d64 / c2)
+            j = np.stack([gx, gy], axis=1).astype(np.float64)
+            h = (j * w[:, None]).T @ j + 1e-3 * np.eye(2)
+            g = (j * w[:, None]).T @ d64
+            step = -np.linalg.solve(h, g)
+            norm = float(np.hypot(*step))
+            if norm > 0.1:
+                step *= 0.1 / norm
+            t += step
+            if norm < 1e-4:
+                break
+        return t
+
+
+@dataclass(frozen=True)
+class FrameLines:
+    """What the field lines of one frame said: the compass reading and the position fix
+    (each None when not asked for or when the lines did not tell)."""
+
+    compass: CompassReading | None
+    fix: LineFix | None
+
+
+class FieldLines:
+    """The line compass and the line fit on one frame, sharing its top-down warp.
+
+    Args:
+        grid: the compass whose top-down grid both read.
+        use_compass: read the heading (``vision.line_compass``).
+        fit: the position fit, or None (``vision.line_fit`` off).
+    """
+
+    def __init__(self, grid: LineCompass, *, use_compass: bool, fit: LinePositionFit | None):
+        self.grid = grid
+        self.use_compass = use_compass
+        self.fit = fit
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> FieldLines | None:
+        """The readers ``cfg.vision`` asks for, or None when it asks for neither."""
+        v = cfg.vision
+        if not (v.line_compass or v.line_fit):
+            return None
+        grid = LineCompass.from_config(cfg)
+        fit = None
+        if v.line_fit:
+            fit = LinePositionFit(
+                grid, _distance_map(cfg.field.preset, MAP_RES_M), floor_m=v.line_fit_floor_m
+            )
+        return cls(grid, use_compass=v.line_compass, fit=fit)
+
+    @property
+    def frame_shape(self) -> tuple[int, int] | None:
+        """The (height, width) the frames must have (None: not known)."""
+        return self.grid.frame_shape
+
+    def read(
+        self, frame_bgr: U8Image, prior: tuple[float, float, float] | None, *, compass: bool = True
+    ) -> FrameLines:
+        """Both readings of one BGR frame; ``prior``: the filter's (x, y, θ) (m, m, rad) at
+        the frame's capture, or None (no fit); ``compass``: False skips the heading."""
+        want_compass = compass and self.use_compass
+        want_fit = self.fit is not None and prior is not None
+        if not (want_compass or want_fit):
+            return FrameLines(None, None)
+        white = self.grid.whiteness(frame_bgr)
+        reading = self.grid.measure_white(white) if want_compass else None
+        fix = None
+        if self.fit is not None and prior is not None:
+            fix = self.fit.fit(white, (prior[0], prior[1]), prior[2])
+        return FrameLines(reading, fix)
