@@ -33,7 +33,7 @@ direction of +y_r in F, so a robot-frame vector turns into F by θ - 90°):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import cv2
@@ -50,6 +50,7 @@ F32Array = npt.NDArray[np.float32]
 MAP_MARGIN_M = 0.5  # the distance map reaches this far past the carpet
 MAP_CLIP_M = 0.5  # distances beyond this are all "far" (the robust cost is flat there)
 MAP_RES_M = 0.02  # the distance map's cell (m)
+SEARCH_POINTS = 160  # the coarse search scores at most this many of the points
 REMAP_ROW = 4096  # sample points per row of the remap maps
 
 
@@ -80,6 +81,7 @@ class DistanceMap:
     d: F32Array
     gx: F32Array
     gy: F32Array
+    _stack: F32Array = field(init=False, repr=False, compare=False)
 
     @classmethod
     def of(cls, fld: FieldGeometry, res_m: float) -> DistanceMap:
@@ -97,8 +99,11 @@ class DistanceMap:
         gy, gx = np.gradient(d, res_m)
         return cls(x0, y0, res_m, d, gx.astype(np.float32), gy.astype(np.float32))
 
-    def sample(self, x: FloatArray, y: FloatArray) -> tuple[F32Array, F32Array, F32Array]:
-        """Bilinear (distance, d/dx, d/dy) at field points (m); MAP_CLIP_M off the map."""
+    def __post_init__(self) -> None:
+        # One 3-channel image: a single remap reads distance and gradient together.
+        object.__setattr__(self, "_stack", cv2.merge([self.d, self.gx, self.gy]))
+
+    def _maps(self, x: FloatArray, y: FloatArray) -> tuple[F32Array, F32Array, int]:
         n = int(np.size(x))
         # cv2.remap wants maps under 32767 a side: the points as rows of REMAP_ROW.
         rows = -(-n // REMAP_ROW)
@@ -106,15 +111,26 @@ class DistanceMap:
         my = np.full(rows * REMAP_ROW, -1e4, dtype=np.float32)
         mx[:n] = (np.ravel(x) - self.x0) / self.res - 0.5
         my[:n] = (np.ravel(y) - self.y0) / self.res - 0.5
-        mx2, my2 = mx.reshape(rows, REMAP_ROW), my.reshape(rows, REMAP_ROW)
-        out: list[F32Array] = []
-        for grid, far in ((self.d, MAP_CLIP_M), (self.gx, 0.0), (self.gy, 0.0)):
-            v = cv2.remap(
-                grid, mx2, my2, cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT, borderValue=far,
-            )  # fmt: skip
-            out.append(np.asarray(v, dtype=np.float32).reshape(-1)[:n])
-        return out[0], out[1], out[2]
+        return mx.reshape(rows, REMAP_ROW), my.reshape(rows, REMAP_ROW), n
+
+    def distance(self, x: FloatArray, y: FloatArray) -> F32Array:
+        """Bilinear distance (m) at field points (m); MAP_CLIP_M off the map."""
+        mx, my, n = self._maps(x, y)
+        v = cv2.remap(
+            self.d, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            borderValue=MAP_CLIP_M,
+        )  # fmt: skip
+        return np.asarray(v, dtype=np.float32).reshape(-1)[:n]
+
+    def sample(self, x: FloatArray, y: FloatArray) -> tuple[F32Array, F32Array, F32Array]:
+        """Bilinear (distance, d/dx, d/dy) at field points (m); (MAP_CLIP_M, 0, 0) off the map."""
+        mx, my, n = self._maps(x, y)
+        v = cv2.remap(
+            self._stack, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(MAP_CLIP_M, 0.0, 0.0),
+        )  # fmt: skip
+        flat = np.asarray(v, dtype=np.float32).reshape(-1, 3)[:n]
+        return flat[:, 0], flat[:, 1], flat[:, 2]
 
 
 @lru_cache(maxsize=4)
@@ -249,7 +265,10 @@ class LinePositionFit:
     def _search(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """The coarse search: the best offset and, if any, a rival basin's (m)."""
         ox, oy = self._offsets[:, 0], self._offsets[:, 1]
-        d, _, _ = self.dmap.sample(
+        if px.size > SEARCH_POINTS:  # a coarse score needs fewer points than the fit
+            keep = np.linspace(0, px.size - 1, SEARCH_POINTS).astype(np.intp)
+            px, py = px[keep], py[keep]
+        d = self.dmap.distance(
             (px[None, :] + ox[:, None]).ravel(), (py[None, :] + oy[:, None]).ravel()
         )
         cost = self._cost(d).reshape(len(ox), -1).sum(axis=1)
