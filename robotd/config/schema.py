@@ -150,6 +150,10 @@ class VisionSection:
     line_fit: bool = opt(
         True, doc="position from the field lines near a known prior (robotd.vision.linefit)"
     )
+    line_fit_hz: float = opt(
+        15.0, min=0.1, max=120.0,
+        doc="the daemon runs the line fit on at most this many frames a second (~2.5 ms each)",
+    )  # fmt: skip
     line_fit_floor_m: float = opt(
         0.045, min=0.001, max=1.0,
         doc="line fix std every point shares (the mirror centre's error; sim: 3 px jitter)",

@@ -78,14 +78,14 @@ def _timed_infer(
 
 def _infer_and_lines(
     localizer: CnnLocalizer, lines: FieldLines | None, image: np.ndarray,
-    prior: tuple[float, float, float], want_compass: bool,
+    prior: tuple[float, float, float], want_compass: bool, want_fit: bool,
 ) -> tuple[CnnResult, float, FrameLines | None]:  # fmt: skip
     """:func:`_timed_infer` with the filter's heading of ``prior`` (x, y, θ; m, m, rad at
     the frame's capture), then the field lines of the same frame (all off the loop)."""
     result, cpu_s = _timed_infer(localizer, image, prior[2])
     read = None
     if lines is not None and image.shape[:2] == lines.frame_shape:
-        read = lines.read(image, prior, compass=want_compass)
+        read = lines.read(image, prior if want_fit else None, compass=want_compass)
     return result, cpu_s, read
 
 
@@ -119,6 +119,7 @@ class VisionTask:
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
         self.compass_runs = 0  # frames given to the line compass (vision.line_compass_hz)
         self.line_headings = 0  # line-compass headings the EKF accepted
+        self.fit_runs = 0  # frames given to the line fit (vision.line_fit_hz)
         self.line_fixes = 0  # line-fit positions the EKF accepted
         from robotd.vision.linefit import FieldLines
 
@@ -126,6 +127,7 @@ class VisionTask:
         self.lines: FieldLines | None = FieldLines.from_config(cfg) if self.enabled else None
         self._next_model_try = 0.0
         self._next_compass_ns = 0  # capture time from which the next frame gets the compass
+        self._next_fit_ns = 0  # ... and the line fit
 
     async def check_model(self) -> None:
         """Load the model now (at start, off the loop) and report on health; never raises."""
@@ -211,16 +213,24 @@ class VisionTask:
         loop = asyncio.get_running_loop()
         # The heading drifts by hundredths of a degree a second: ~10 compass readings a
         # second bound it, and the other frames reach the pose without the ~1 ms it costs.
-        # The line fit (position) runs on every frame.
-        want_compass = False
+        # The line fit (position, ~2.5 ms) at its own rate: a 30 fps camera on every frame
+        # would triple its cost for fixes 33 ms apart.
+        v = self.cfg.vision
+        want_compass = want_fit = False
         lines = self.lines
         if lines is not None and lines.use_compass and frame.t_ns >= self._next_compass_ns:
             want_compass = True
             self.compass_runs += 1
-            self._next_compass_ns = frame.t_ns + round(1e9 / self.cfg.vision.line_compass_hz)
+            self._next_compass_ns = frame.t_ns + round(1e9 / v.line_compass_hz)
+        if lines is not None and lines.fit is not None and frame.t_ns >= self._next_fit_ns:
+            want_fit = True
+            self.fit_runs += 1
+            # 0.9 of the period: frame times jitter, and a 30 fps camera at 15 Hz would
+            # otherwise miss every other due frame by a hair and run at 10 Hz.
+            self._next_fit_ns = frame.t_ns + round(0.9e9 / v.line_fit_hz)
         result, infer_cpu_s, read = await loop.run_in_executor(
             self._executor, _infer_and_lines, self.localizer, lines, frame.image,
-            (prior.x, prior.y, prior.theta), want_compass,
+            (prior.x, prior.y, prior.theta), want_compass, want_fit,
         )  # fmt: skip
         reading = None if read is None else read.compass
         line_fix = None if read is None else read.fix

@@ -151,9 +151,9 @@ async def test_with_the_shipped_model_cnn_results_are_published() -> None:
         await until(lambda: "frame_to_pose" in vision.latencies, what="a frame-to-pose latency")
 
 
-async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -> None:
+async def test_the_line_compass_and_fit_read_at_their_own_rates_and_steer_the_pose() -> None:
     # 10 fps camera, compass at most 4 readings a second: about 4 of every 10 frames.
-    async with _running(sim_config("vision.line_compass_hz=4")) as d:
+    async with _running(sim_config("vision.line_compass_hz=4", "vision.line_fit_hz=6")) as d:
         t0 = time.monotonic()  # no frame before the daemon runs: an upper bound on the span
         await until(lambda: d.vision.results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results")
         results, runs, headings = d.vision.results, d.vision.compass_runs, d.vision.line_headings
@@ -164,7 +164,11 @@ async def test_the_line_compass_reads_at_its_own_rate_and_steers_the_heading() -
         assert runs >= 0.25 * results, (runs, results)
         # the EKF takes headings from it (it may refuse some: gate, calibration)
         assert 1 <= headings <= runs, (headings, runs)
-        # and the line fit, on every frame, positions once the CNN has placed the robot
+        # The line fit: at most 6 a second (it waits 0.9 of its period: every other frame
+        # at 10 fps); it positions once the CNN has placed the robot.
+        fits = d.vision.fit_runs
+        assert fits <= min(6 / 0.9 * span_s + 2, results), (fits, results, span_s)
+        assert fits >= 0.3 * results, (fits, results)
         await until(lambda: d.vision.line_fixes >= 5, timeout_s=3 * WAIT_S, what="line fixes")
         x, y, _th = d.sim.pose if d.sim is not None else (math.nan, math.nan, 0.0)
         e = d.ekf.estimate()
