@@ -14,20 +14,26 @@ direction of +y_r in F, so a robot-frame vector turns into F by θ - 90°):
 
 1. line points: the compass's top-down whiteness grid (:meth:`LineCompass.whiteness`),
    minus its blur (a top-hat: thin bright structures only), over a threshold relative to
-   its own 99th percentile (exposure varies), inside the compass's ring;
+   its 99.5th percentile inside the compass's ring (exposure varies);
 2. the points go into F through the prior pose; the heading is the filter's (gyro and
    compass know it to a fraction of a degree, so it is not fitted);
 3. a coarse search over translations within ``search_m`` of the prior scores each with
    a robust (Cauchy) cost of the points' distances to the nearest marking, read from a
-   distance map of the field precomputed at ``map_res_m``;
+   distance map of the field precomputed at ``MAP_RES_M`` (on at most
+   ``SEARCH_POINTS`` of the points);
 4. Gauss-Newton with iteratively reweighted least squares refines the best translation on
    the bilinearly sampled map and its gradient;
 5. the covariance is the inverse information of the inliers, scaled by ``sigma_m`` per
-   independent point (neighbouring points of one line share their error); along a
-   direction no visible line constrains it is large, as it should be;
-6. refused (None) with too few inliers, or when a second basin of the coarse search
+   independent point (neighbouring points of one line share their error), plus
+   ``floor_m`` per axis that all points share (the mirror centre's error moves them
+   alike); along a direction no visible line constrains it is large, as it should be;
+6. refused (None) with too few inliers or too small an inlier share, when the refinement
+   left the coarse basin across the lines, or when a second basin of the coarse search
    lies further than ``alias_m`` from the best one *across* the lines and scores nearly
    as well (two parallel markings the prior cannot tell apart).
+
+The covariance is calibrated, not assumed: on match-like rendered frames the normalised
+squared error averages 1.9 (2 for a right covariance; tests/unit/test_vision_linefit.py).
 """
 
 from __future__ import annotations
