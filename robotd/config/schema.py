@@ -225,6 +225,10 @@ class FusionSection:
         0.25, min=0.01, max=5.0,
         doc="no line fix while the filter's position std exceeds this (it could lock on a wrong line)",
     )  # fmt: skip
+    line_fit_gate_m: float = opt(
+        0.35, min=0.0, max=2.0,
+        doc="line fixes this close to the filter always pass its gate (the fit searched only there)",
+    )  # fmt: skip
     line_fit_disputed_after: int = opt(
         2, min=0, max=100,
         doc="no line fix while this many CNN fixes in a row disagreed with the filter; 0 = never",

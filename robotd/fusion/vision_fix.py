@@ -107,8 +107,16 @@ class VisionFixes(PoseResets):
             # also move the velocity the re-initialisation then keeps.
             return False
         damp = self._line_damp_slip if self._slip.active else self._line_damp_grip
+        hx = kf.x[:2].copy()
+        # The chi2 gate alone locks a confident filter out exactly when it is wrong: wheels
+        # skidding before the traction check calls it, or a slip episode's velocity off
+        # after a clipped hit, run the estimate 0.3-1 m away while P stays centimetres
+        # (seeds 11006, 11016). The fit only searched near the prior and guards itself
+        # against a wrong marking (alias, inlier share, the dispute rule), so a fix
+        # within line_fit_gate_m always passes.
+        near = math.hypot(z[0] - hx[0], z[1] - hx[1]) <= p.line_fit_gate_m
         ok, _ = self._update(
-            m.H_POS, kf.x[:2].copy(), z, r, m.residual_plain, p.gate_chi2, damp=damp
+            m.H_POS, hx, z, r, m.residual_plain, None if near else p.gate_chi2, damp=damp
         )
         return ok
 
