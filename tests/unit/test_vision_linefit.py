@@ -184,6 +184,29 @@ def test_a_fresh_filter_refuses_line_fixes_until_it_knows_where_it_is() -> None:
     assert ekf.stats.accepted.get("line_fix") == 1
 
 
+def test_a_near_line_fix_passes_a_confident_filter_that_is_wrong() -> None:
+    # The filter is sure to 2 cm but 0.3 m off (wheels that skid before the traction check
+    # calls it): the chi2 gate alone refuses the fix that shows it; the line fit searched
+    # only near the prior, so within 0.35 m it passes.
+    def confident(cfg: Config = CFG) -> PoseEkf:
+        ekf = PoseEkf.from_config(cfg)
+        ekf.set_pose(0, 3.0, 3.0, 0.0)
+        for k in range(1, 6):
+            ekf.update_line_position(k * 10 * MS, (3.0, 3.0), np.eye(2) * 0.02**2)
+        assert ekf.estimate().sigma_xy_m < 0.02
+        return ekf
+
+    chi2_only = confident(load_config(None, overrides=["fusion.line_fit_gate_m=0"]))
+    assert not chi2_only.update_line_position(60 * MS, (3.3, 3.0), np.eye(2) * 0.045**2)
+    ekf = confident()
+    assert ekf.update_line_position(60 * MS, (3.3, 3.0), np.eye(2) * 0.045**2)
+    for k in range(7, 12):  # a few more bring it over
+        assert ekf.update_line_position(k * 10 * MS, (3.3, 3.0), np.eye(2) * 0.045**2)
+    assert ekf.estimate().x > 3.2
+    far = confident()  # further than the fit could have searched: the chi2 gate again
+    assert not far.update_line_position(60 * MS, (3.5, 3.0), np.eye(2) * 0.045**2)
+
+
 def test_line_fixes_wait_while_the_cnn_disputes_the_prior() -> None:
     # Two fixes in a row 2 m off (refused: a kidnapping not yet confirmed): the fit would
     # have searched around the old place, so its answer is not taken either.
