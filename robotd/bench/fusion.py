@@ -8,6 +8,7 @@ for a while (history full, so pruning and bookkeeping are included):
 - ``fusion.odometry``: predict + wheel-odometry update (eq. 4-5 inverse inside): the
   predict + update the issue's 100 µs target is about;
 - ``fusion.cnn_fix``: predict + gated CNN position update, on time;
+- ``fusion.line_fix``: predict + a line-fit position update (robotd.vision.linefit), on time;
 - ``fusion.cnn_fix_late``: a CNN fix captured 100 ms ago: insertion plus the replay of
   the ~30 gyro/odometry events since (history + replay).
 """
@@ -35,6 +36,7 @@ class _Feed:
         self.ekf.set_pose(0, 3.0, 4.0, 0.0)
         self.t = 0
         self.cov = np.eye(2) * 0.05
+        self.line_cov = np.array([[0.0025, 0.0], [0.0, 0.3]])  # one line seen, across y
         self.wheels = self.ekf.drive.wheel_speeds(0.5, 0.3, 0.8, 0.0)
         for k in range(400):
             self.gyro()
@@ -55,6 +57,12 @@ class _Feed:
         self.ekf.update_position(self.t, (x[0] + 0.1, x[1] - 0.1), self.cov)
 
 
+    def line_fix(self) -> None:
+        self.t += 5 * MS
+        x = self.ekf.state  # 3 cm off the estimate: accepted
+        self.ekf.update_line_position(self.t, (x[0] + 0.02, x[1] - 0.02), self.line_cov)
+
+
 def _gyro() -> Callable[[], Any]:
     return _Feed().gyro
 
@@ -65,6 +73,10 @@ def _odo() -> Callable[[], Any]:
 
 def _fix() -> Callable[[], Any]:
     return _Feed().fix
+
+
+def _line_fix() -> Callable[[], Any]:
+    return _Feed().line_fix
 
 
 def _late_fix() -> Callable[[], Any]:
@@ -86,5 +98,6 @@ def stages() -> list[Stage]:
         Stage("fusion.gyro", _gyro, n=3000, warmup=200, extra=_target),
         Stage("fusion.odometry", _odo, n=3000, warmup=200, extra=_target),
         Stage("fusion.cnn_fix", _fix, n=1000, warmup=50, extra=_target),
+        Stage("fusion.line_fix", _line_fix, n=1000, warmup=50, extra=_target),
         Stage("fusion.cnn_fix_late", _late_fix, n=300, warmup=20),
     ]
