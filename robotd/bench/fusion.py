@@ -56,7 +56,6 @@ class _Feed:
         x = self.ekf.state  # a fix 0.14 m off the estimate: accepted, a real update
         self.ekf.update_position(self.t, (x[0] + 0.1, x[1] - 0.1), self.cov)
 
-
     def line_fix(self) -> None:
         self.t += 5 * MS
         x = self.ekf.state  # 3 cm off the estimate: accepted
