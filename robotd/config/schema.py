@@ -223,7 +223,11 @@ class FusionSection:
     )  # fmt: skip
     line_fit_max_prior_m: float = opt(
         0.25, min=0.01, max=5.0,
-        doc="no line fix while the filter's position std exceeds this (it could lock on a wrong line)",
+        doc="a filter position std above this: a line fix must agree with the CNN's fix",
+    )  # fmt: skip
+    line_fit_cnn_agree_m: float = opt(
+        0.5, min=0.0, max=5.0,
+        doc="... within this distance (m), or it is refused (it could be a wrong line)",
     )  # fmt: skip
     line_fit_gate_m: float = opt(
         0.35, min=0.0, max=2.0,

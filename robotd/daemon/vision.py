@@ -252,10 +252,6 @@ class VisionTask:
             ok = d.ekf.update_heading_mod(frame.t_ns, -reading.psi_rad, reading.sigma_rad)
             self.line_headings += int(ok)
             comp.tick("line_headings", 1 if ok else 0)
-        if line_fix is not None:
-            ok = d.ekf.update_line_position(frame.t_ns, line_fix.xy, line_fix.cov)
-            self.line_fixes += int(ok)
-            comp.tick("line_fixes", 1 if ok else 0)
         if result.usable:
             # update_cnn fuses the local mode with its local covariance; the whole-field
             # spread of result.cov is too wide to gate a wrong cell (robotd/fusion/vision.py).
@@ -263,6 +259,10 @@ class VisionTask:
             d.last_cell = (int(result.cell), float(result.p))
         else:
             comp.fault("unusable_frames")
+        if line_fix is not None:  # after the CNN: when unsure, the filter checks it against it
+            ok = d.ekf.update_line_position(frame.t_ns, line_fix.xy, line_fix.cov)
+            self.line_fixes += int(ok)
+            comp.tick("line_fixes", 1 if ok else 0)
         self.accepted += int(accepted)
         comp.fault("rejected_fixes", 0 if accepted or not result.usable else 1)
         if d.pub is not None:

@@ -165,9 +165,12 @@ class PoseEkf(VisionFixes):
         field-frame xy (m) with its 2x2 covariance (m²), for a frame captured at ``t_ns``.
 
         Unlike a CNN fix it is precise (centimetres across the lines seen) but only local:
-        it is refused while the filter's position std exceeds ``line_fit_max_prior_m``
-        (the fit started from a prior that far off may have locked on the wrong line) and by
-        the ``gate_chi2`` gate. While slipping it corrects the velocity too
+        while the filter's position std exceeds ``line_fit_max_prior_m`` (the fit started
+        from a prior that far off may have locked on the wrong line) it is taken only
+        within ``line_fit_cnn_agree_m`` of a CNN fix captured within 0.2 s (feed the CNN
+        fix of a frame first); it is refused while the last ``line_fit_disputed_after``
+        CNN fixes all disagreed with the filter; within ``line_fit_gate_m`` of the filter
+        it passes the gate, further out ``gate_chi2`` decides. While slipping it corrects the velocity too
         (``line_velocity_coupling_slip``), which is what it is for: a shove the
         accelerometer clipped leaves a velocity error that the 0.75 m cells see only when
         the cell changes. With grip the wheels carry the velocity

@@ -138,6 +138,9 @@ class EkfEngine:
         self._gyro_offset: float | None = None  # wrap(gyro heading − θ) at the last sample
         self._source = "init"
         self._vision: dict[str, tuple[int, FloatArray]] = {}
+        # The newest CNN fix's capture time and position (m), accepted or not: a line fix
+        # taken while the filter is unsure must agree with it (vision_fix._apply_line_fix).
+        self._last_cnn: tuple[int, FloatArray] | None = None
         self._fixer = CellFixer()
         # Cell-level fixes have errors that repeat along rows and columns; through the
         # position-heading correlation they would steer the heading (and the gyro bias and

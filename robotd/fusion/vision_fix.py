@@ -16,6 +16,8 @@ from robotd.fusion.types import FloatArray
 
 log = logging.getLogger("robotd.fusion.ekf")
 
+LINE_CNN_MAX_DT_NS = 200_000_000  # a CNN fix this close in capture time is "of the same moment"
+
 
 class VisionFixes(PoseResets):
     """The position-fix handler; see :meth:`robotd.fusion.ekf.PoseEkf.update_position`."""
@@ -23,6 +25,8 @@ class VisionFixes(PoseResets):
     def _apply_pos(self, ev: Event, first: bool) -> bool:
         z, r_rep, source = ev.data
         p = self.params
+        if source == "cnn":
+            self._last_cnn = (ev.t_ns, z)
         floor = p.vision_min_sigma_m**2
         r_rep = r_rep.copy()
         r_rep[0, 0] = max(r_rep[0, 0], floor)
@@ -100,7 +104,18 @@ class VisionFixes(PoseResets):
         z, r, _source = ev.data
         kf, p = self._kf, self.params
         if float(np.linalg.eigvalsh(kf.P[:2, :2])[-1]) > p.line_fit_max_prior_m**2:
-            return False  # the fit's search started from a prior this uncertain
+            # The fit searched around a prior this uncertain: it may have locked on a
+            # marking next to the right one (with a prior 0.4 m off, 5 of 122 fits did, 0.7-1 m
+            # away). Taken only if the CNN's fix of the same moment, which knows nothing
+            # of the prior, agrees; it does not know where to within a cell, but a wrong
+            # marking is further off than that (seed 11016: after the kidnap
+            # re-initialisation the slip episode kept P at 0.3-1.3 m for 2 s while the
+            # fits were right to 2-5 cm, and the estimate drifted 0.57 m away).
+            last = self._last_cnn
+            if last is None or abs(ev.t_ns - last[0]) > LINE_CNN_MAX_DT_NS:
+                return False
+            if math.hypot(z[0] - last[1][0], z[1] - last[1][1]) > p.line_fit_cnn_agree_m:
+                return False
         if self._kidnap.disputing(p.line_fit_disputed_after):
             # The CNN disagrees with the prior the fit searched around: after a kidnapping
             # the fits match markings near the old place, and while slipping each would

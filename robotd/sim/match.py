@@ -445,8 +445,6 @@ class _MatchRig:
     def _deliver(self, p: _Pending) -> None:
         if p.compass is not None:
             self.ekf.update_heading_mod(p.t_capture_ns, -p.compass.psi_rad, p.compass.sigma_rad)
-        if p.line_fix is not None:
-            self.ekf.update_line_position(p.t_capture_ns, p.line_fix.xy, p.line_fix.cov)
         r = p.result
         try:
             true_cell = self.grid.cell_of(*p.true_xy)
@@ -460,6 +458,8 @@ class _MatchRig:
             if self.ekf.stats.kidnaps != kidnaps:  # a re-initialisation: did it help?
                 t_s = (self.clock.now_ns() - self.t_start_ns) / 1e9
                 self.trace.reinits.append((t_s, before, self._live_error()))
+        if p.line_fix is not None:  # after the CNN: when unsure, the filter checks it against it
+            self.ekf.update_line_position(p.t_capture_ns, p.line_fix.xy, p.line_fix.cov)
         fix_err = math.hypot(r.xy[0] - p.true_xy[0], r.xy[1] - p.true_xy[1])
         self.trace.fixes.append(
             (

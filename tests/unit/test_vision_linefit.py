@@ -175,13 +175,18 @@ def _settled(x: float, y: float) -> PoseEkf:
     return ekf
 
 
-def test_a_fresh_filter_refuses_line_fixes_until_it_knows_where_it_is() -> None:
+def test_an_unsure_filter_takes_line_fixes_only_where_the_cnn_agrees() -> None:
     ekf = PoseEkf.from_config(CFG)  # position std 3 m: the fit's search could be anywhere
     assert not ekf.update_line_position(10 * MS, (3.0, 3.0), np.eye(2) * 0.05**2)
     assert ekf.stats.rejected.get("line_fix") == 1
+    # Unsure, it takes a line fix only where the CNN's fix of the same moment agrees.
+    ekf.update_position(12 * MS, (3.9, 3.0), np.eye(2) * 0.3**2, "cnn")
+    assert ekf.estimate().sigma_xy_m > 0.25
+    assert not ekf.update_line_position(12 * MS, (3.0, 3.0), np.eye(2) * 0.05**2)  # 0.9 m off
+    assert ekf.update_line_position(12 * MS, (3.7, 3.1), np.eye(2) * 0.05**2)  # 0.22 m off
     ekf.set_pose(20 * MS, 3.0, 3.0, 0.0)
     assert ekf.update_line_position(30 * MS, (3.02, 2.99), np.eye(2) * 0.05**2)
-    assert ekf.stats.accepted.get("line_fix") == 1
+    assert ekf.stats.accepted.get("line_fix") == 2
 
 
 def test_a_near_line_fix_passes_a_confident_filter_that_is_wrong() -> None:
