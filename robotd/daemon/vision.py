@@ -34,7 +34,8 @@ if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
     from robotd.sensors.camera.base import Frame, FrameSource
     from robotd.vision.cnn import CnnLocalizer, CnnResult
-    from robotd.vision.linefit import FieldLines, FrameLines
+    from robotd.vision.compass import CompassReading
+    from robotd.vision.linefit import FieldLines
 
 log = logging.getLogger(__name__)
 
@@ -76,17 +77,17 @@ def _timed_infer(
     return result, time.thread_time() - c0
 
 
-def _infer_and_lines(
-    localizer: CnnLocalizer, lines: FieldLines | None, image: np.ndarray,
-    prior: tuple[float, float, float], want_compass: bool, want_fit: bool,
-) -> tuple[CnnResult, float, FrameLines | None]:  # fmt: skip
-    """:func:`_timed_infer` with the filter's heading of ``prior`` (x, y, θ; m, m, rad at
-    the frame's capture), then the field lines of the same frame (all off the loop)."""
-    result, cpu_s = _timed_infer(localizer, image, prior[2])
-    read = None
-    if lines is not None and image.shape[:2] == lines.frame_shape:
-        read = lines.read(image, prior if want_fit else None, compass=want_compass)
-    return result, cpu_s, read
+def _infer_and_look(
+    localizer: CnnLocalizer, lines: FieldLines | None, image: np.ndarray, theta_f: float,
+    want_compass: bool, want_fit: bool,
+) -> tuple[CnnResult, float, CompassReading | None, np.ndarray | None]:  # fmt: skip
+    """:func:`_timed_infer`, then the line compass on the same frame and, for the line fit
+    that runs after the CNN's pose is out, its whiteness grid (all off the loop)."""
+    result, cpu_s = _timed_infer(localizer, image, theta_f)
+    if lines is None or image.shape[:2] != lines.frame_shape:
+        return result, cpu_s, None, None
+    white, reading = lines.look(image, compass=want_compass, keep_white=want_fit)
+    return result, cpu_s, reading, white
 
 
 def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
@@ -228,12 +229,10 @@ class VisionTask:
             # 0.9 of the period: frame times jitter, and a 30 fps camera at 15 Hz would
             # otherwise miss every other due frame by a hair and run at 10 Hz.
             self._next_fit_ns = frame.t_ns + round(0.9e9 / v.line_fit_hz)
-        result, infer_cpu_s, read = await loop.run_in_executor(
-            self._executor, _infer_and_lines, self.localizer, lines, frame.image,
-            (prior.x, prior.y, prior.theta), want_compass, want_fit,
+        result, infer_cpu_s, reading, white = await loop.run_in_executor(
+            self._executor, _infer_and_look, self.localizer, lines, frame.image, theta_f,
+            want_compass, want_fit,
         )  # fmt: skip
-        reading = None if read is None else read.compass
-        line_fix = None if read is None else read.fix
         done_ns = time.monotonic_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.
         await d.motion.loop.clear_ahead(LOOP_WORK_S)
@@ -246,7 +245,7 @@ class VisionTask:
         # time and at most the executor thread's CPU for the whole call.
         self.onnx_s_total += min(result.infer_s, infer_cpu_s)
         accepted = False
-        if reading is not None or line_fix is not None or result.usable:
+        if reading is not None or result.usable:
             d.feed.flush(until_ns=frame.t_ns)  # the fixes land in time order, no replay
         if reading is not None:  # θ ≡ -ψ (mod 90°): robotd.vision.compass
             ok = d.ekf.update_heading_mod(frame.t_ns, -reading.psi_rad, reading.sigma_rad)
@@ -259,10 +258,6 @@ class VisionTask:
             d.last_cell = (int(result.cell), float(result.p))
         else:
             comp.fault("unusable_frames")
-        if line_fix is not None:  # after the CNN: when unsure, the filter checks it against it
-            ok = d.ekf.update_line_position(frame.t_ns, line_fix.xy, line_fix.cov)
-            self.line_fixes += int(ok)
-            comp.tick("line_fixes", 1 if ok else 0)
         self.accepted += int(accepted)
         comp.fault("rejected_fixes", 0 if accepted or not result.usable else 1)
         if d.pub is not None:
@@ -273,6 +268,19 @@ class VisionTask:
         # The daemon's own share: from the frame reaching the daemon to the pose out.
         comp.latency_ms("received_to_pose", (pub_ns - received_ns) / 1e6)
         comp.latency_ms("overhead", ((start_ns - received_ns) + (pub_ns - done_ns)) / 1e6)
+        if white is not None and lines is not None:
+            # The line fit (~2.5 ms) after the CNN's pose is out: it would otherwise hold
+            # that pose back (frame -> pose p99 21-26 ms against 14-20 ms, RESULTS.md). It
+            # lands a few ms late, at its capture time (the filter replays what came after);
+            # after the CNN fix, which an unsure filter checks it against.
+            fix = await loop.run_in_executor(
+                self._executor, lines.fit_white, white, (prior.x, prior.y, prior.theta)
+            )
+            if fix is not None:
+                await d.motion.loop.clear_ahead(LOOP_WORK_S)
+                ok = d.ekf.update_line_position(frame.t_ns, fix.xy, fix.cov)
+                self.line_fixes += int(ok)
+                comp.tick("line_fixes", 1 if ok else 0)
 
     def _message(
         self, frame: Frame, theta_f: float, r: CnnResult, accepted: bool, done_ns: int

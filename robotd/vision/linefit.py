@@ -368,13 +368,26 @@ class FieldLines:
     ) -> FrameLines:
         """Both readings of one BGR frame; ``prior``: the filter's (x, y, θ) (m, m, rad) at
         the frame's capture, or None (no fit); ``compass``: False skips the heading."""
-        want_compass = compass and self.use_compass
         want_fit = self.fit is not None and prior is not None
-        if not (want_compass or want_fit):
-            return FrameLines(None, None)
+        white, reading = self.look(frame_bgr, compass=compass, keep_white=want_fit)
+        fix = None if white is None or prior is None else self.fit_white(white, prior)
+        return FrameLines(reading, fix)
+
+    def look(
+        self, frame_bgr: U8Image, *, compass: bool, keep_white: bool
+    ) -> tuple[F32Array | None, CompassReading | None]:
+        """The first half of :meth:`read`: the whiteness grid (when ``keep_white`` or the
+        compass needs it; else None) and the compass reading (when ``compass`` and on).
+        The daemon publishes the CNN's pose before it runs :meth:`fit_white` on the grid."""
+        want_compass = compass and self.use_compass
+        if not (want_compass or keep_white):
+            return None, None
         white = self.grid.whiteness(frame_bgr)
         reading = self.grid.measure_white(white) if want_compass else None
-        fix = None
-        if self.fit is not None and prior is not None:
-            fix = self.fit.fit(white, (prior[0], prior[1]), prior[2])
-        return FrameLines(reading, fix)
+        return (white if keep_white else None), reading
+
+    def fit_white(self, white: F32Array, prior: tuple[float, float, float]) -> LineFix | None:
+        """The second half of :meth:`read`: the line fit on a grid from :meth:`look`."""
+        if self.fit is None:
+            return None
+        return self.fit.fit(white, (prior[0], prior[1]), prior[2])
