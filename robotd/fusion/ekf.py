@@ -170,10 +170,10 @@ class PoseEkf(VisionFixes):
         within ``line_fit_cnn_agree_m`` of a CNN fix captured within 0.2 s (feed the CNN
         fix of a frame first); it is refused while the last ``line_fit_disputed_after``
         CNN fixes all disagreed with the filter; within ``line_fit_gate_m`` of the filter
-        it passes the gate, further out ``gate_chi2`` decides. While slipping it corrects the velocity too
-        (``line_velocity_coupling_slip``), which is what it is for: a shove the
-        accelerometer clipped leaves a velocity error that the 0.75 m cells see only when
-        the cell changes. With grip the wheels carry the velocity
+        it passes the gate, further out ``gate_chi2`` decides. While slipping it corrects
+        the velocity too (``line_velocity_coupling_slip``), which is what it is for: a
+        shove the accelerometer clipped leaves a velocity error that the 0.75 m cells see
+        only when the cell changes. With grip the wheels carry the velocity
         (``line_velocity_coupling_grip``, 0 by default).
         Returns True when accepted. Raises ValueError for a malformed ``xy``/``cov2``.
         """

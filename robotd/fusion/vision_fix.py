@@ -105,8 +105,8 @@ class VisionFixes(PoseResets):
         kf, p = self._kf, self.params
         if float(np.linalg.eigvalsh(kf.P[:2, :2])[-1]) > p.line_fit_max_prior_m**2:
             # The fit searched around a prior this uncertain: it may have locked on a
-            # marking next to the right one (with a prior 0.4 m off, 5 of 122 fits did, 0.7-1 m
-            # away). Taken only if the CNN's fix of the same moment, which knows nothing
+            # marking next to the right one (with a prior 0.4 m off, 7 of 134 fits did,
+            # 0.66-1.05 m away: scripts/linefit_accuracy.py 21 200 0.4). Taken only if the CNN's fix of the same moment, which knows nothing
             # of the prior, agrees; it does not know where to within a cell, but a wrong
             # marking is further off than that (seed 11016: after the kidnap
             # re-initialisation the slip episode kept P at 0.3-1.3 m for 2 s while the

@@ -122,6 +122,7 @@ class LineCompass:
         self._mask = ((d >= inner) & (d <= outer)).astype(np.float32)
         self.size = n
         self.cell_m = float(cell_m)
+        self.cell_centres_m = c  # along x_r (columns) and y_r (rows), robot frame (m)
         # The (height, width) the frames are expected at, when known (from_config).
         self.frame_shape: tuple[int, int] | None = None
 

@@ -33,13 +33,14 @@ direction of +y_r in F, so a robot-frame vector turns into F by θ - 90°):
    as well (two parallel markings the prior cannot tell apart).
 
 The covariance is calibrated, not assumed: on match-like rendered frames the normalised
-squared error averages 1.9 (2 for a right covariance; tests/unit/test_vision_linefit.py).
+squared error averages 1.67 (2 for a right covariance; scripts/linefit_accuracy.py 1 150
+0.12; tests/unit/test_vision_linefit.py keeps it within 1-3.5).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
@@ -66,28 +67,27 @@ class LineFix:
 
     ``xy``: field-frame position (m); ``cov``: its 2x2 covariance (m²); ``inliers``: points
     within ``inlier_m`` of a marking after the fit; ``share``: their fraction of the points;
-    ``shift_m``: distance from the prior (m).
     """
 
     xy: tuple[float, float]
     cov: FloatArray
     inliers: int
     share: float
-    shift_m: float
 
 
 @dataclass(frozen=True)
 class DistanceMap:
     """Distance (m, clipped at MAP_CLIP_M) to the nearest marking's centre line on a grid
-    over the carpet, and its gradient; cell (i, j) centre at (x0 + (j+0.5)·res, y0 + (i+0.5)·res)."""
+    over the carpet, and its gradient; cell (i, j) centre at (x0 + (j+0.5)·res, y0 + (i+0.5)·res).
+
+    ``d``: the distance (rows along y); ``stack``: distance, d/dx and d/dy as one 3-channel
+    image, so that one remap reads all three."""
 
     x0: float
     y0: float
     res: float
     d: F32Array
-    gx: F32Array
-    gy: F32Array
-    _stack: F32Array = field(init=False, repr=False, compare=False)
+    stack: F32Array
 
     @classmethod
     def of(cls, fld: FieldGeometry, res_m: float) -> DistanceMap:
@@ -103,11 +103,8 @@ class DistanceMap:
             gx_, gy_ = np.meshgrid(xs, ys[i : i + 64])
             d[i : i + 64] = np.minimum(fld.distance_to_lines(gx_, gy_), MAP_CLIP_M)
         gy, gx = np.gradient(d, res_m)
-        return cls(x0, y0, res_m, d, gx.astype(np.float32), gy.astype(np.float32))
-
-    def __post_init__(self) -> None:
-        # One 3-channel image: a single remap reads distance and gradient together.
-        object.__setattr__(self, "_stack", cv2.merge([self.d, self.gx, self.gy]))
+        stack = cv2.merge([d, gx.astype(np.float32), gy.astype(np.float32)])
+        return cls(x0, y0, res_m, d, np.asarray(stack, dtype=np.float32))
 
     def _maps(self, x: FloatArray, y: FloatArray) -> tuple[F32Array, F32Array, int]:
         n = int(np.size(x))
@@ -132,7 +129,7 @@ class DistanceMap:
         """Bilinear (distance, d/dx, d/dy) at field points (m); (MAP_CLIP_M, 0, 0) off the map."""
         mx, my, n = self._maps(x, y)
         v = cv2.remap(
-            self._stack, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            self.stack, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
             borderValue=(MAP_CLIP_M, 0.0, 0.0),
         )  # fmt: skip
         flat = np.asarray(v, dtype=np.float32).reshape(-1, 3)[:n]
@@ -192,8 +189,7 @@ class LinePositionFit:
             )
         self.compass = compass
         self.dmap = dmap
-        n = compass.size
-        c = (np.arange(n) + 0.5 - n / 2) * compass.cell_m
+        c = compass.cell_centres_m
         self._xr, self._yr = np.meshgrid(c, c)  # same layout as the whiteness grid
         self._ring = compass.ring_mask > 0
         k = round(search_m / step_m)
@@ -212,13 +208,6 @@ class LinePositionFit:
         self.alias_m = float(alias_m)
         self.alias_ratio = float(alias_ratio)
         self.max_points = int(max_points)
-
-    @classmethod
-    def for_field(
-        cls, compass: LineCompass, preset: str, res_m: float = MAP_RES_M
-    ) -> LinePositionFit:
-        """A fit on the named field preset's markings (the map is cached per preset)."""
-        return cls(compass, _distance_map(preset, float(res_m)))
 
     def points(self, white: F32Array) -> tuple[FloatArray, FloatArray]:
         """Robot-frame line points (x_r, y_r; m) of one whiteness grid, thinned."""
@@ -266,7 +255,7 @@ class LinePositionFit:
         var = self.sigma_m**2 * self.correlated
         cov = evecs @ np.diag(var / np.maximum(evals, 1e-3) + self.floor_m**2) @ evecs.T
         xy = (prior_xy[0] + float(t[0]), prior_xy[1] + float(t[1]))
-        return LineFix(xy, cov, n_in, share, float(math.hypot(t[0], t[1])))
+        return LineFix(xy, cov, n_in, share)
 
     def _search(self, px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """The coarse search: the best offset and, if any, a rival basin's (m)."""

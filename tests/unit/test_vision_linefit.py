@@ -96,9 +96,7 @@ def test_a_blank_floor_fixes_nothing(lines: FieldLines) -> None:
 
 def _painted(fit: LinePositionFit, fld: FieldGeometry, x: float, y: float, th: float) -> np.ndarray:
     """A whiteness grid with ``fld``'s markings seen from (x, y, θ): 200 on them, 60 off."""
-    size = fit.compass.size
-    c = (np.arange(size) + 0.5 - size / 2) * fit.compass.cell_m
-    xr, yr = np.meshgrid(c, c)
+    xr, yr = np.meshgrid(fit.compass.cell_centres_m, fit.compass.cell_centres_m)
     a = th - math.pi / 2
     xf = x + math.cos(a) * xr - math.sin(a) * yr
     yf = y + math.sin(a) * xr + math.cos(a) * yr
