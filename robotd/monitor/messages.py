@@ -7,11 +7,11 @@ contract is refused with a message naming the field, counted, and shown to the o
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from typing import Any, Final
 
+from robotd import untrusted_json
 from robotd.errors import ConfigError, RobotdError
 
 SCHEMA_VERSION: Final = 1
@@ -55,12 +55,14 @@ def _header(msg: Any, topic: str) -> dict[str, Any]:
     return msg
 
 
-def decode_json(payload: bytes, what: str) -> Any:
+def decode_json(payload: bytes | str, what: str) -> Any:
     """The JSON value in a UTF-8 ``payload``; BadMessageError naming ``what`` otherwise."""
     try:
-        return json.loads(payload.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise BadMessageError(f"{what} is not UTF-8 JSON: {err}") from err
+        # NaN is not JSON, but another robotd version may send it: check_health turns it
+        # into null, check_pose refuses it by name.
+        return untrusted_json.loads(payload, what=what, allow_nonfinite=True)
+    except untrusted_json.UntrustedJsonError as err:
+        raise BadMessageError(str(err)) from None
 
 
 def check_pose(msg: Any) -> dict[str, Any]:

@@ -31,7 +31,7 @@ from aiohttp import WSMsgType, web
 from robotd.errors import RobotdError
 from robotd.monitor.links import STATUS_POLL_PERIOD_S, RobotLink, RobotUnreachableError
 from robotd.monitor.maps import map_for
-from robotd.monitor.messages import BadMessageError, check_command
+from robotd.monitor.messages import BadMessageError, check_command, decode_json
 from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
@@ -254,7 +254,7 @@ class MonitorServer:
 
     async def _on_page_message(self, ws: web.WebSocketResponse, text: str) -> None:
         try:
-            msg = json.loads(text)
+            msg = decode_json(text, "page message")
             if not isinstance(msg, dict) or msg.get("type") != "command":
                 raise BadMessageError(f"expected a 'command' message, got {text[:200]!r}")
             link = self.links.get(str(msg.get("link")))
@@ -263,7 +263,7 @@ class MonitorServer:
                     f"unknown robot link {msg.get('link')!r}; known: {list(self.links)}"
                 )
             cmd = check_command(msg.get("cmd"))
-        except (json.JSONDecodeError, BadMessageError) as err:
+        except BadMessageError as err:
             await self._send(ws, {"type": "reply", "id": None, "ok": False, "error": str(err)})
             return
         # Commands run beside the receive loop, so a robot that does not answer does not

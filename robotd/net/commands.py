@@ -50,7 +50,7 @@ Handler = Callable[[Command], Awaitable[dict[str, Any]]]
 
 
 class CommandServer(ClosingContext):
-    """Serves commands on a bound REP socket until :meth:`close`.
+    """Serves commands on a bound ROUTER socket until :meth:`close`.
 
     ``handler(command)`` returns the reply's extra fields (``ok`` is added); it raises
     CommandError to refuse. ``limits`` bounds the arguments (config-dependent).
@@ -93,6 +93,8 @@ class CommandServer(ClosingContext):
         self.refused = 0
         self.spurious_wakeups = 0
         self.bad_envelopes = 0
+        self.internal_errors = 0  # requests answered "internal error" (a bug: see _reply_to)
+        self.send_failures = 0
         self._closed = False
 
     async def serve(self) -> None:
@@ -116,10 +118,29 @@ class CommandServer(ClosingContext):
                 self.bad_envelopes += 1  # not a REQ peer: nobody to answer
                 await asyncio.sleep(0)
                 continue
-            reply = await self.handle_request(parts)
-            # ROUTER never blocks: a reply to a peer that is gone (or not reading) is dropped.
-            await self._sock.send_multipart([*envelope, encode(reply)])
+            reply = await self._reply_to(parts)
+            try:
+                # ROUTER never blocks: a reply to a peer that is gone (or not reading) is
+                # dropped by libzmq, not raised.
+                await self._sock.send_multipart([*envelope, reply])
+            except zmq.ZMQError as err:  # e.g. a routing id that libzmq no longer knows
+                self.send_failures += 1
+                log.warning("reply to a command peer not sent: %s", err)
             await asyncio.sleep(0)
+
+    async def _reply_to(self, parts: list[bytes]) -> bytes:
+        """The encoded reply to one request, whatever it was: nothing a peer sends may end
+        :meth:`serve` (its task restarting would hold the motors and leave the socket
+        unanswered). :meth:`handle_request` already catches what parsing, validation and
+        the handler raise; this is the net under it, counted so that a test sees it."""
+        try:
+            return encode(await self.handle_request(parts))
+        except asyncio.CancelledError:
+            raise
+        except Exception as err:
+            self.internal_errors += 1
+            log.exception("command request could not be handled")
+            return encode(error_reply(f"internal error: {type(err).__name__}"))
 
     async def handle_request(self, parts: list[bytes]) -> dict[str, Any]:
         """The reply to one request (its frames as received); never raises but on cancel."""
@@ -144,6 +165,7 @@ class CommandServer(ClosingContext):
         except Exception as err:  # a bug in a handler must not take the socket down
             log.exception("command %s failed inside the daemon", command.name)
             self.refused += 1
+            self.internal_errors += 1
             return error_reply(f"{command.name}: internal error: {err!r}")
         self.served += 1
         reply = ok_reply(**fields)
@@ -151,6 +173,7 @@ class CommandServer(ClosingContext):
             encode(reply)
         except (TypeError, ValueError) as err:
             log.error("reply to %s is not JSON-serialisable: %s", command.name, err)
+            self.internal_errors += 1
             return error_reply(f"{command.name}: internal error: reply not serialisable")
         return reply
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any, Final
 
+from robotd import untrusted_json
 from robotd.config import Config
 from robotd.errors import CommandError
 from robotd.field import field_preset
@@ -28,6 +29,9 @@ SCHEMA_FILE: Final = "messages.schema.json"
 # Commands are a few dozen bytes; anything this large is a mistake or an attack. The REP
 # socket also sets ZMQ_MAXMSGSIZE (commands.py) so a huge frame is never even buffered.
 MAX_COMMAND_BYTES: Final = 4096
+# A command is one flat object; arguments are numbers. Deeper input is refused by the
+# decoder before anything looks at it (its values could only be wrong-typed anyway).
+COMMAND_MAX_DEPTH: Final = 4
 
 TOPIC_POSE: Final = b"pose"
 TOPIC_HEALTH: Final = b"health"
@@ -178,16 +182,17 @@ def parse_command(raw: bytes, limits: CommandLimits) -> Command:
     """Decode and validate one command; raises CommandError with a one-line reason.
 
     Accepts ``{"cmd": NAME, ...arguments}`` with an optional ``"v": 1``. Rejects: over
-    MAX_COMMAND_BYTES, not UTF-8 JSON, not an object, unknown or missing ``cmd``, unknown
+    MAX_COMMAND_BYTES, not UTF-8 JSON (robotd.untrusted_json: nested more than
+    COMMAND_MAX_DEPTH, NaN/Infinity tokens, overlong integers), not an object, unknown or missing ``cmd``, unknown
     keys, missing required arguments, non-numbers (booleans are not numbers), NaN or
     infinity, and values outside the bounds of :func:`command_table`.
     """
     if len(raw) > MAX_COMMAND_BYTES:
         raise CommandError(f"command is {len(raw)} bytes; the limit is {MAX_COMMAND_BYTES}")
     try:
-        obj = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, ValueError) as err:
-        raise CommandError(f"command is not UTF-8 JSON: {err}") from err
+        obj = untrusted_json.loads(raw, what="command", max_depth=COMMAND_MAX_DEPTH)
+    except untrusted_json.UntrustedJsonError as err:
+        raise CommandError(str(err)) from None
     if not isinstance(obj, dict):
         raise CommandError(
             f'command must be a JSON object like {{"cmd": "status"}}, got {obj!r:.60}'
@@ -217,11 +222,6 @@ def parse_command(raw: bytes, limits: CommandLimits) -> Command:
             continue
         args[key] = _check_number(name, key, obj[key], num)
     return Command(name, args)
-
-
-def _reject_constant(token: str) -> float:
-    # json.loads accepts NaN/Infinity by default; they are not JSON and not a position.
-    raise ValueError(f"{token} is not a JSON number")
 
 
 def _check_number(cmd: str, key: str, value: Any, num: Num) -> float:

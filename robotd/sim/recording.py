@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd import untrusted_json
 from robotd.errors import ConfigError
 from robotd.field import Grid
 from robotd.sim.dataset_io import CSV_FIELDS, CSV_NAME, META_NAME, encode_image, write_atomic
@@ -41,6 +42,7 @@ RECORD_LAYOUT = "robotd-record/1"
 RECORD_FIELDS = (*CSV_FIELDS, "t_unix", "label_gap_s")
 LABEL_HISTORY = 2000  # poses kept for matching (~40 s at 50 Hz)
 NS = 1_000_000_000
+MAX_LABEL_T_UNIX = 1e11  # unix seconds (year ~5100): anything later is not a clock
 
 
 @dataclass(frozen=True)
@@ -63,27 +65,38 @@ def parse_label(
 
     Raises ValueError naming what is wrong for a malformed message.
     """
-    try:
-        msg = json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"label is not JSON: {err}") from err
+    msg = untrusted_json.loads(payload, what="label")  # UntrustedJsonError is a ValueError
     if not isinstance(msg, dict):
         raise ValueError(f"label must be a JSON object, got {type(msg).__name__}")
     if msg.get("v", 1) != 1:
         raise ValueError(f"label has schema version {msg.get('v')!r}, this recorder reads 1")
     if "robot" in msg and msg["robot"] != robot:
         return None
-    try:
-        x, y, theta = float(msg["x"]), float(msg["y"]), float(msg["theta"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise ValueError(f"label needs numbers x, y, theta: {err!r}") from err
-    if not all(math.isfinite(v) for v in (x, y, theta)):
-        raise ValueError(f"label has a non-finite pose ({x}, {y}, {theta})")
+    x, y, theta = (_label_number(msg, key) for key in ("x", "y", "theta"))
     if msg.get("t") is not None:
-        t_ns = round(float(msg["t"]) * NS) - wall_to_mono_ns
+        t_unix = _label_number(msg, "t")
+        if not 0.0 <= t_unix < MAX_LABEL_T_UNIX:
+            raise ValueError(f"label t = {t_unix:g} s is not a unix time")
+        t_ns = round(t_unix * NS) - wall_to_mono_ns
     else:
         t_ns = now_ns - latency_ns
     return Label(t_ns, x, y, wrap_angle(theta))
+
+
+def _label_number(msg: dict[str, Any], key: str) -> float:
+    """``msg[key]`` as a finite float; ValueError naming the key otherwise."""
+    if key not in msg:
+        raise ValueError(f"label needs numbers x, y, theta; {key} is missing")
+    value = msg[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"label {key} must be a number, got {type(value).__name__}")
+    try:
+        number = float(value)
+    except OverflowError:  # a JSON integer beyond float range
+        raise ValueError(f"label {key} is far out of range") from None
+    if not math.isfinite(number):
+        raise ValueError(f"label {key} is not finite")
+    return number
 
 
 @dataclass
