@@ -125,6 +125,15 @@ def test_good_commands_parse_and_validate(raw: bytes) -> None:
         (b'{"cmd": "set_rate", "hz": 0}', "out of range"),
         (b'{"cmd": "set_rate", "hz": [10]}', "hz must be a number"),
         (b'{"cmd": "set_pose", "x": 1, "y": 1, "theta": 4}', "theta = 4 rad"),
+        # Nesting: 2000 brackets fit in the 4 KiB limit and once escaped the parser as
+        # RecursionError, which ended the commands task.
+        (b"[" * 2000 + b"]" * 2000, "nested too deeply"),
+        (b'{"cmd": "status", "x": ' + b"[" * 1500 + b"]" * 1500 + b"}", "nested too deeply"),
+        (b'{"cmd": "goto", "x": [[[[1]]]], "y": 1}', "nested 5 levels deep; the limit is 4"),
+        (b'{"cmd": "goto", "x": 1' + b"1" * 4050 + b', "y": 1}', "x is far out of range"),
+        (b'{"cmd": "goto", "x": -Infinity, "y": 1}', "-Infinity is not a JSON number"),
+        (b'{"cmd": "st\xe9tus"}', "invalid UTF-8 byte 0xe9 at offset 11"),
+        (b'{"cmd": "goto", "x": 1, "y": 1', "not UTF-8 JSON"),
     ],
 )
 def test_bad_commands_are_refused_with_a_reason(raw: bytes, needle: str) -> None:

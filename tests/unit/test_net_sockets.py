@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from collections.abc import AsyncIterator
 from typing import Any
@@ -111,6 +112,9 @@ async def test_good_command_reaches_the_handler(server, ctx) -> None:
         b'{"cmd": "goto", "x": -50, "y": 0}',
         b'{"cmd": "set_rate", "hz": 5000}',
         b'{"cmd": "status", "pad": "' + b"x" * 5000 + b'"}',
+        b"[" * 2000 + b"]" * 2000,  # once a RecursionError that ended the serving task
+        b'{"cmd": "st\xffatus"}',
+        b'{"cmd": "goto", "x": Infinity, "y": 0}',
     ],
 )
 async def test_malformed_commands_get_an_error_and_change_nothing(server, ctx, raw) -> None:
@@ -165,3 +169,78 @@ async def test_handler_refusal_and_bug_become_error_replies(server, ctx, caplog)
 async def test_request_times_out_without_a_server(ctx) -> None:
     with pytest.raises(TimeoutError):
         await request("tcp://127.0.0.1:1", {"cmd": "status"}, timeout_s=0.1, context=ctx)
+
+
+async def test_whatever_handling_raises_is_answered_and_the_server_serves_on(
+    ctx, caplog, monkeypatch
+) -> None:
+    """The net under handle_request: an exception it lets out (here a parser that raises
+    RecursionError, as the JSON decoder once did) is an error reply, not a dead task."""
+    import robotd.net.commands as commands_module
+
+    def broken_parse(raw: bytes, limits: CommandLimits) -> Command:
+        raise RecursionError("maximum recursion depth exceeded")
+
+    rec = Recorder()
+    srv = CommandServer(ANY_PORT, rec, limits=CommandLimits(), context=ctx)
+    task = asyncio.create_task(srv.serve())
+    try:
+        monkeypatch.setattr(commands_module, "parse_command", broken_parse)
+        reply = await request(srv.endpoint, {"cmd": "status"}, context=ctx)
+        assert reply == {"v": 1, "ok": False, "error": "internal error: RecursionError"}
+        assert srv.internal_errors == 1 and not task.done()
+        monkeypatch.undo()
+        assert (await request(srv.endpoint, {"cmd": "status"}, context=ctx))["ok"] is True
+        assert "could not be handled" in caplog.text
+    finally:
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        srv.close()
+
+
+FLOOD = 3000
+
+
+async def test_a_pipelining_peer_cannot_starve_another_peers_command(server, ctx) -> None:
+    """ROUTER fair-queues its peers: with thousands of one peer's requests queued, another
+    peer's command is served after a handful of them, not after the backlog."""
+    srv, rec = server
+    flooder = ctx.socket(zmq.DEALER)
+    flooder.setsockopt(zmq.LINGER, 0)
+    flooder.setsockopt(zmq.SNDHWM, 0)
+    flooder.setsockopt(zmq.RCVHWM, 0)
+    flooder.connect(srv.endpoint)
+    for i in range(FLOOD):
+        await flooder.send_multipart([b"", b'{"cmd": "status", "flood": %d}' % i])
+        if i % 100 == 99:
+            await asyncio.sleep(0)  # zmq.asyncio sends without suspending
+    await until_handled(srv, 50)  # the backlog is arriving at the server
+    before = srv.served + srv.refused
+    reply = await request(srv.endpoint, {"cmd": "status"}, context=ctx, timeout_s=10.0)
+    handled_meanwhile = srv.served + srv.refused - before
+    assert reply["ok"] is True
+    backlog = FLOOD - before
+    assert backlog > 1000, f"the flood was served before the probe was sent ({before})"
+    print(f"\n{handled_meanwhile} of a {backlog}-request backlog served before the probe")
+    assert handled_meanwhile <= 20, (
+        f"{handled_meanwhile} flood requests were served before the other peer's command"
+    )
+    assert [c.name for c in rec.seen] == ["status"]  # the flood is all malformed
+    got = 0
+    with contextlib.suppress(TimeoutError):
+        while got < FLOOD:
+            _empty, raw = await within(flooder.recv_multipart(), 5.0)
+            assert json.loads(raw)["ok"] is False
+            got += 1
+            if got % 100 == 0:
+                await asyncio.sleep(0)
+    flooder.close(linger=0)
+    assert got == FLOOD
+
+
+async def until_handled(srv: CommandServer, n: int, timeout_s: float = 10.0) -> None:
+    """Wait until the server has handled at least ``n`` requests."""
+    async with asyncio.timeout(timeout_s):
+        while srv.served + srv.refused < n:
+            await asyncio.sleep(0.001)
