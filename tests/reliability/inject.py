@@ -128,15 +128,20 @@ async def measure_fault(
     hold_s: float,
     resume_wait_s: float = 8.0,
     expect_resume: bool = True,
+    hold_until: Callable[[], bool] | None = None,
 ) -> Observed:
-    """See the module docstring. Returns what was observed (asserting nothing but liveness)."""
+    """See the module docstring. Returns what was observed (asserting nothing but liveness).
+
+    ``hold_until``: end the hold early once it returns true (a fault that is a finite
+    job, such as a burst of requests, lasts as long as the job).
+    """
     await baseline(rig)
     obs = Observed(component)
     n_health = len(rig.healths)
     t_inj = time.monotonic()
     await _call(inject)
     loop_end = t_inj + hold_s
-    while time.monotonic() < loop_end:
+    while time.monotonic() < loop_end and not (hold_until is not None and hold_until()):
         _sample(rig, obs, t_inj, n_health)
         await asyncio.sleep(SAMPLE_S)
     t_clear = time.monotonic()

@@ -99,6 +99,20 @@ EXPECTED: dict[str, Expected] = {
         "wall clock steps +1 h, then -2 h", RUNS,
         "all ok", "keep turning", NA,
     ),
+    # --- bad input at the command socket ------------------------------------------------
+    "cmd-fuzz-live": Expected(
+        "10^4 malformed commands: every JSON type, deep nesting, invalid UTF-8, truncated, "
+        "huge numbers, NaN/Infinity, unknown fields, wrong types", RUNS,
+        "all ok", "keep turning", NA,
+    ),
+    "cmd-deep-nesting": Expected(
+        "a 4 KiB command nested 2000 deep, 200 times", RUNS,
+        "all ok", "keep turning", NA,
+    ),
+    "cmd-flood-stop": Expected(
+        "one peer pipelines 5000 requests; another peer sends stop", RUNS,
+        "all ok", "stopped (the operator's stop)", NA,
+    ),
     # --- start-up ----------------------------------------------------------------------
     "model-missing": Expected(
         "`robotd run`: [vision] model file missing", REFUSES,
