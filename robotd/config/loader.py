@@ -140,20 +140,41 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
     return Config(**kwargs)
 
 
+def parse_toml(data: bytes | str, source: str = "<config>") -> dict[str, Any]:
+    """Parse TOML text (UTF-8 bytes or str); ConfigError naming ``source`` if it is not TOML.
+
+    Refused with the reason: bytes that are not UTF-8, TOML syntax errors (line and column),
+    and arrays or inline tables nested too deeply for the parser (its recursion limit).
+    """
+    text = data.decode() if isinstance(data, bytes | bytearray) else data
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config file {source} is not valid TOML: {err}") from None
+
+
 def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Parse a TOML file; ConfigError naming the file for a missing file or a syntax error."""
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        data = p.read_bytes()
     except FileNotFoundError:
         raise ConfigError(
             f"config file {p} does not exist; pass an existing --config FILE"
         ) from None
     except PermissionError as err:
         raise ConfigError(f"config file {p} is not readable by this user ({err})") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"config file {p} is not valid TOML: {err}") from err
+    except IsADirectoryError:
+        raise ConfigError(f"config file {p} is a directory; pass a TOML file") from None
+    return parse_toml(data, str(p))
+
+
+def config_from_toml(data: bytes | str, source: str = "<config>") -> Config:
+    """Validate TOML text into a :class:`Config` (what :func:`load_config` does with a file).
+
+    Every problem, from undecodable bytes to an out-of-range value, is a ConfigError.
+    """
+    return config_from_dict(parse_toml(data, source))
 
 
 def load_config(

@@ -243,6 +243,16 @@ def default_map_path() -> Path:
     return Path(__file__).resolve().parent / "data" / DEFAULT_MAP_RESOURCE
 
 
+def marker_map_from_toml(data: bytes | str, source: str = "<map>") -> MarkerMap:
+    """Parse and validate a marker map's TOML text (UTF-8 bytes or str). Raises ConfigError."""
+    text = data.decode() if isinstance(data, bytes | bytearray) else data
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"marker map {source}: not valid TOML: {err}") from err
+    return parse_marker_map(doc, source)
+
+
 def load_marker_map(path: str | Path | None = None) -> MarkerMap:
     """Read and validate a marker map; ``None`` or "" gives the report's room.
 
@@ -250,13 +260,9 @@ def load_marker_map(path: str | Path | None = None) -> MarkerMap:
     """
     p = default_map_path() if not path else Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as err:
         raise ConfigError(
             f"marker map {p}: cannot read it ({err.strerror}); check markers.map_file"
         ) from err
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"marker map {p}: not valid TOML: {err}") from err
-    return parse_marker_map(data, str(p))
+    return marker_map_from_toml(data, str(p))

@@ -314,7 +314,7 @@ async def test_a_flood_does_not_delay_another_peers_stop(tmp_path, cnn_model) ->
          f"stop answered in {flood['stop_reply_s'] * 1e3:.0f} ms, after "
          f"{flood['served_before_stop']} of a {flood['backlog_at_stop']}-request backlog; "
          f"all {FLOOD_N} flood requests answered ok:false",
-         {k: v for k, v in flood.items() if not k.startswith("history")})  # fmt: skip
+         {k: v for k, v in flood.items() if k not in ("history0", "history1", "cells")})  # fmt: skip
 
 
 def _row(
