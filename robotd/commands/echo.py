@@ -17,6 +17,7 @@ from typing import Any
 
 import zmq
 
+from robotd import untrusted_json
 from robotd.commands.common import add_json_argument, print_json_line, print_table
 from robotd.net.schema import SCHEMA_VERSION, TOPICS
 
@@ -121,8 +122,8 @@ def run(args: argparse.Namespace) -> int:
             now_ns = time.monotonic_ns()
             topic = parts[0].decode("utf-8", "replace")
             try:
-                msg = json.loads(parts[1]) if len(parts) == 2 else None
-            except ValueError:
+                msg = untrusted_json.loads(parts[1], what=topic) if len(parts) == 2 else None
+            except untrusted_json.UntrustedJsonError:
                 msg = None
             if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION:
                 tally.malformed += 1

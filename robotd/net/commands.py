@@ -25,6 +25,7 @@ from typing import Any, Final
 import zmq
 import zmq.asyncio
 
+from robotd import untrusted_json
 from robotd.errors import CommandError, ConfigError
 from robotd.net.schema import (
     MAX_COMMAND_BYTES,
@@ -229,7 +230,8 @@ async def request(
     """Client side: send one command to ``endpoint`` and return the decoded reply.
 
     Raises TimeoutError when the exchange, send and reply, takes longer than ``timeout_s``
-    (also what a robot that refuses our CURVE key looks like). A fresh REQ socket per call
+    (also what a robot that refuses our CURVE key looks like), and UntrustedJsonError
+    (a ValueError) when the reply is not a JSON object. A fresh REQ socket per call
     keeps a lost reply from wedging the REQ state machine. ``curve``: this client's keys
     for a CURVE robot.
     """
@@ -246,5 +248,9 @@ async def request(
             raw = await sock.recv()
     finally:
         sock.close(linger=LINGER_MS)
-    reply: dict[str, Any] = json.loads(raw)
+    reply = untrusted_json.loads(raw, what=f"reply from {endpoint}")
+    if not isinstance(reply, dict):
+        raise untrusted_json.UntrustedJsonError(
+            f"reply from {endpoint} is not a JSON object: {type(reply).__name__}"
+        )
     return reply
