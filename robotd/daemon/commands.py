@@ -1,4 +1,4 @@
-"""What each command on the REP socket does (validation happened in robotd.net.schema).
+"""What each command on the command socket does (validation happened in robotd.net.schema).
 
 A handler either changes state and returns the reply's fields, or raises CommandError
 with the reason and changes nothing.

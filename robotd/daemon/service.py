@@ -10,7 +10,7 @@ Tasks (each under :class:`~robotd.daemon.supervisor.Supervisor`): ``mcu`` (link,
 odometry, relayed gyro, buttons, status), ``imu`` (direct I2C, when configured),
 ``vision`` (camera + CNN), ``markers`` (360 camera + marker localizer, markers_source.py),
 ``control`` (100 Hz wheel commands), ``pose`` (publisher), ``health`` (health topic,
-sd_notify STATUS and WATCHDOG), ``commands`` (REP socket).
+sd_notify STATUS and WATCHDOG), ``commands`` (the command socket, a ROUTER).
 A task failure is logged, shown on ``health``, stops the motors, and the task restarts
 with backoff. SIGTERM / SIGINT: the motors stop first, then everything closes.
 """

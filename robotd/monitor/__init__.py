@@ -2,7 +2,7 @@
 
 An aiohttp server subscribes to each robot's pose and health stream (ZeroMQ SUB) and
 pushes them over a WebSocket to a small plain page (static/) that draws the field or
-the marker room to scale; the page's controls reach each robot's command REP socket.
+the marker room to scale; the page's controls reach each robot's command socket.
 See docs/MONITOR.md.
 """
 

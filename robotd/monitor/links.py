@@ -58,7 +58,7 @@ class RobotUnreachableError(RobotdError):
 
 
 class CommandClient:
-    """Sends one command at a time to a daemon's REP socket; a fresh REQ per request.
+    """Sends one command at a time to a daemon's command socket; a fresh REQ per request.
 
     ``request`` returns the daemon's reply (``{"ok": true, ...}`` or ``{"ok": false,
     "error": ...}``) and raises RobotUnreachableError when there is no valid reply within
@@ -141,7 +141,7 @@ class LinkStats:
 
 @dataclass
 class RobotLink:
-    """One robot: ``pub_endpoint`` (its PUB, pose + health) and ``cmd_endpoint`` (its REP).
+    """One robot: ``pub_endpoint`` (its PUB, pose + health) and ``cmd_endpoint`` (its command socket).
 
     ``version`` grows on every change the page should see; ``events`` keeps the latest
     operator-facing messages (``{"level", "text", "t"}``, t in unix s).

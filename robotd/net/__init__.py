@@ -1,4 +1,4 @@
-"""ZeroMQ: the pose/health/cnn PUB socket, the command REP socket, the message schema.
+"""ZeroMQ: the pose/health/cnn PUB socket, the command socket (a ROUTER for REQ clients), the message schema.
 
 See ``messages.schema.json`` for the contract (DESIGN.md section 6).
 """

@@ -105,7 +105,7 @@ class CommandServer(ClosingContext):
         without suspending, so a client that pipelines thousands of requests would
         otherwise hold the loop (and the 100 Hz control loop) for the whole backlog.
         A spurious EAGAIN on receive (the socket's fd woke for a peer that then failed
-        its handshake, e.g. raw TCP garbage) is not a failure: the REP state is unchanged.
+        its handshake, e.g. raw TCP garbage) is not a failure: nothing was received.
         """
         while True:
             try:

@@ -26,7 +26,7 @@ from robotd.field import field_preset
 
 SCHEMA_VERSION: Final = 1
 SCHEMA_FILE: Final = "messages.schema.json"
-# Commands are a few dozen bytes; anything this large is a mistake or an attack. The REP
+# Commands are a few dozen bytes; anything this large is a mistake or an attack. The server
 # socket also sets ZMQ_MAXMSGSIZE (commands.py) so a huge frame is never even buffered.
 MAX_COMMAND_BYTES: Final = 4096
 # A command is one flat object; arguments are numbers. Deeper input is refused by the

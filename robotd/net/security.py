@@ -2,7 +2,7 @@
 
 The rule (issue 12, docs/SECURITY.md):
 
-- the command REP socket binds to loopback (``tcp://127.0.0.1:5557``) unless the config
+- the command socket binds to loopback (``tcp://127.0.0.1:5557``) unless the config
   says otherwise; on loopback only processes on the robot itself can command it;
 - binding it anywhere a network can reach (``tcp://*:…``, ``tcp://0.0.0.0:…``, an
   interface name, a LAN address) REQUIRES CURVE keys: ``[net] cmd_curve_key`` (the
