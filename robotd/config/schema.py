@@ -33,21 +33,34 @@ def opt(
 
 @dataclass(frozen=True)
 class RobotSection:
-    """Who this robot is."""
+    """Who this robot is.
+
+    Change when: more than one robot shares a base station (each needs its own name).
+    """
 
     name: str = opt("robot1", doc="robot id published in every message")
 
 
 @dataclass(frozen=True)
 class FieldSection:
-    """Which field the robot plays on (robotd.field presets)."""
+    """Which field the robot plays on (robotd.field presets).
 
-    preset: str = opt("krsbi", choices=("krsbi", "msl"))
+    Change when: the venue is not the paper's field; the CNN must be trained on the same one.
+    """
+
+    preset: str = opt(
+        "krsbi", choices=("krsbi", "msl"),
+        doc="krsbi: the paper's 6 x 9 m field; msl: the RoboCup MSL 12 x 18 m field",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
 class DriveSection:
-    """The four omni wheels (seeds/000 eq. 3-5)."""
+    """The four omni wheels (Dikairono et al., eq. 3-5).
+
+    Change when: bringing up a robot: measure its wheel angles, radius and l; set the
+    encoder resolution of its motors.
+    """
 
     alpha_deg: list[float] = opt([45.0, 135.0, 225.0, 315.0], doc="motor axis angles from x_r")
     center_to_wheel_m: float = opt(0.20, min=0.01, max=2.0, doc="l in eq. 4")
@@ -58,13 +71,27 @@ class DriveSection:
 
 @dataclass(frozen=True)
 class ImuSection:
-    """The MPU6050 gyro: direct on I2C, relayed by the MCU, or simulated."""
+    """The MPU6050 gyro: direct on I2C, relayed by the MCU, or simulated.
 
-    backend: str = opt("sim", choices=("sim", "mpu6050", "mcu"))
+    Change when: on a real robot (backend, bus, address, the sign of z as mounted).
+    """
+
+    backend: str = opt(
+        "sim", choices=("sim", "mpu6050", "mcu"),
+        doc="mpu6050: the chip on the NUC's I2C bus; mcu: relayed by the microcontroller",
+    )  # fmt: skip
     i2c_bus: int = opt(1, min=0, doc="/dev/i2c-N")
     address: int = opt(0x68, choices=(0x68, 0x69), doc="0x68 with AD0 low, 0x69 high")
-    rate_hz: float = opt(const.IMU_RATE_HZ, min=200.0, max=1000.0)
-    gyro_range_dps: int = opt(500, choices=(250, 500, 1000, 2000))
+    rate_hz: float = opt(
+        const.IMU_RATE_HZ,
+        min=200.0,
+        max=1000.0,
+        doc="gyro samples per second (sample-rate divider)",
+    )
+    gyro_range_dps: int = opt(
+        500, choices=(250, 500, 1000, 2000),
+        doc="gyro full scale (±°/s); above the fastest spin, as small as that allows",
+    )  # fmt: skip
     accel_range_g: int = opt(
         16,
         choices=(2, 4, 8, 16),
@@ -72,22 +99,33 @@ class ImuSection:
     )
     dlpf_cfg: int = opt(3, min=0, max=6, doc="CONFIG register DLPF_CFG (3 = 44 Hz gyro)")
     z_sign: int = opt(-1, choices=(-1, 1), doc="sign from chip z to the paper's clockwise θ_sz")
-    bias_calibration_s: float = opt(const.IMU_BIAS_CALIBRATION_S, min=0.0, max=30.0)
+    bias_calibration_s: float = opt(
+        const.IMU_BIAS_CALIBRATION_S, min=0.0, max=30.0,
+        doc="gyro bias averaged at start-up with the robot still; 0 = none",
+    )  # fmt: skip
     read_mode: str = opt("fifo", choices=("fifo", "data_ready"), doc="FIFO, or poll DATA_RDY")
 
 
 @dataclass(frozen=True)
 class CameraSection:
-    """The upward omni-vision camera."""
+    """The upward omni-vision camera.
 
-    backend: str = opt("sim", choices=("sim", "v4l2", "file"))
+    Change when: on a real robot (backend v4l2, its udev name, the mode it streams).
+    """
+
+    backend: str = opt(
+        "sim", choices=("sim", "v4l2", "file"),
+        doc="v4l2: the real camera; file: a recorded video or frame folder",
+    )  # fmt: skip
     device: str = opt("/dev/robotd-camera", doc="V4L2 node (a udev name)")
     path: str = opt("", doc="video file or frame folder for backend=file")
-    width: int = opt(640, min=16)
-    height: int = opt(360, min=16)
-    fps: float = opt(const.CAMERA_FPS, min=1.0, max=240.0)
+    width: int = opt(640, min=16, doc="frame width asked of the camera, px")
+    height: int = opt(360, min=16, doc="frame height asked of the camera, px")
+    fps: float = opt(const.CAMERA_FPS, min=1.0, max=240.0, doc="frame rate asked of the camera")
     fourcc: str = opt("MJPG", doc="four-character pixel format asked of V4L2")
-    max_frame_age_s: float = opt(const.CAMERA_FRAME_MAX_AGE_S, min=0.01)
+    max_frame_age_s: float = opt(
+        const.CAMERA_FRAME_MAX_AGE_S, min=0.01, doc="no new frame for this long: the camera failed"
+    )
     file_speed: float = opt(1.0, min=0.0, doc="backend=file: x recorded rate; 0 = as fast as read")
     file_loop: bool = opt(False, doc="backend=file: start again at the end")
 
@@ -96,14 +134,22 @@ class CameraSection:
 class OmniSection:
     """The cone-mirror optics: image circle and the radius <-> ground-distance calibration.
 
+    Change when: on a real robot: every mirror and mounting differs; measure them.
+
     ``calib_radius_px[i]`` is the image radius (px from the mirror centre) at which the
     floor at ``calib_ground_m[i]`` metres from the robot centre appears; both increasing.
     """
 
     mirror_radius_px: float = opt(180.0, min=10.0, doc="outer edge of the mirror image")
     robot_mask_radius_px: float = opt(30.0, min=0.0, doc="robot body hidden inside this")
-    calib_radius_px: list[float] = opt([30.0, 60.0, 90.0, 120.0, 140.0, 155.0, 166.0, 174.0, 180.0])
-    calib_ground_m: list[float] = opt([0.25, 0.55, 1.0, 1.8, 2.8, 4.0, 5.5, 7.5, 10.0])
+    calib_radius_px: list[float] = opt(
+        [30.0, 60.0, 90.0, 120.0, 140.0, 155.0, 166.0, 174.0, 180.0],
+        doc="image radii of the calibration table, px from the mirror centre, increasing",
+    )
+    calib_ground_m: list[float] = opt(
+        [0.25, 0.55, 1.0, 1.8, 2.8, 4.0, 5.5, 7.5, 10.0],
+        doc="floor distance from the robot centre seen at each calib_radius_px, increasing",
+    )
     center_offset_px: list[float] = opt(
         [0.0, 0.0], min=-50.0, max=50.0, doc="mirror centre minus frame centre (du, dv), px"
     )
@@ -111,21 +157,37 @@ class OmniSection:
 
 @dataclass(frozen=True)
 class McuSection:
-    """The serial link to the microcontroller (firmware_iface)."""
+    """The serial link to the microcontroller (firmware_iface).
 
-    backend: str = opt("sim", choices=("sim", "serial"))
+    Change when: on a real robot (backend serial, its udev name).
+    """
+
+    backend: str = opt("sim", choices=("sim", "serial"), doc="serial: the real microcontroller")
     port: str = opt("/dev/robotd-mcu", doc="serial device (a udev name)")
-    baud: int = opt(const.SERIAL_BAUD, choices=(57600, 115200, 230400, 460800, 1000000))
-    watchdog_timeout_ms: int = opt(int(const.MCU_WATCHDOG_TIMEOUT_S * 1000), min=20, max=5000)
+    baud: int = opt(
+        const.SERIAL_BAUD, choices=(57600, 115200, 230400, 460800, 1000000),
+        doc="serial line rate; the firmware's must match",
+    )  # fmt: skip
+    watchdog_timeout_ms: int = opt(
+        int(const.MCU_WATCHDOG_TIMEOUT_S * 1000), min=20, max=5000,
+        doc="the MCU stops the wheels when no wheel command came for this long",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
 class VisionSection:
-    """Localization sources and the CNN runtime (seeds/000 section 3)."""
+    """Localization sources and the CNN runtime (Dikairono et al., section 3).
 
-    method: str = opt("cnn", choices=("cnn", "markers", "both", "none"))
+    Change when: choosing the method (CNN, markers, both), deploying a retrained model,
+    or when the venue's light moves the field-green thresholds.
+    """
+
+    method: str = opt(
+        "cnn", choices=("cnn", "markers", "both", "none"),
+        doc="cnn: omni camera + CNN; markers: 360 camera + wall markers; none: odometry + gyro",
+    )  # fmt: skip
     model: str = opt("models/robotd-cnn.onnx", doc="ONNX file, relative to the repo/package root")
-    intra_op_threads: int = opt(1, min=1, max=64)
+    intra_op_threads: int = opt(1, min=1, max=64, doc="onnxruntime threads for one inference")
     intra_op_spinning: bool = opt(
         False, doc="let idle onnxruntime threads spin (a 2-thread 360 px model: yes)"
     )
@@ -162,10 +224,17 @@ class VisionSection:
 
 @dataclass(frozen=True)
 class MarkersSection:
-    """Angle-of-arrival positioning from wall markers (seeds/001)."""
+    """Angle-of-arrival positioning from wall markers (the report "Development of an Indoor
+    Positioning and Navigation System Based on 360-Degree Cameras").
+
+    Change when: the markers method runs: the room's marker map, the 360 camera's
+    mounting and device.
+    """
 
     map_file: str = opt("", doc="marker map TOML; empty = the report's 10x10 m room")
-    solver: str = opt("lsq", choices=("lsq", "bfgs", "lbfgsb"))
+    solver: str = opt(
+        "lsq", choices=("lsq", "bfgs", "lbfgsb"), doc="resection solver (scipy.optimize)"
+    )
     equirect_width: int = opt(2048, min=256, max=16384, doc="360 camera frame width (2:1)")
     equirect_height: int = opt(1024, min=128, max=8192, doc="360 camera frame height")
     min_markers: int = opt(3, min=3, max=100, doc="fewer distinct markers: no fix")
@@ -204,7 +273,11 @@ class MarkersSection:
 
 @dataclass(frozen=True)
 class FusionSection:
-    """The EKF (robotd.fusion)."""
+    """The EKF (robotd.fusion).
+
+    Change when: rarely; each value is measured in docs/FUSION.md. Try a change on
+    simulated matches (`robotd sim --report`) before a real one.
+    """
 
     gate_chi2: float = opt(13.8, min=1.0, doc="Mahalanobis gate (chi2, 2 dof, 99.9 %)")
     gate_chi2_pose: float = opt(16.3, min=1.0, doc="gate for x, y, yaw poses (chi2, 3 dof, 99.9 %)")
@@ -393,14 +466,22 @@ class FusionSection:
 
 @dataclass(frozen=True)
 class ControlSection:
-    """Navigation limits and safety (robotd.control)."""
+    """Navigation limits and safety (robotd.control).
 
-    rate_hz: float = opt(const.CONTROL_RATE_HZ, min=10.0, max=1000.0)
-    max_speed_m_s: float = opt(2.0, min=0.0, max=10.0)
-    max_accel_m_s2: float = opt(3.0, min=0.0, max=50.0)
-    max_turn_rate_rad_s: float = opt(4.0, min=0.0, max=50.0)
-    velocity_timeout_s: float = opt(const.VELOCITY_COMMAND_TIMEOUT_S, min=0.05, max=10.0)
-    max_turn_accel_rad_s2: float = opt(12.0, min=0.0, max=200.0)
+    Change when: the robot's motors allow other speeds, or the field is crowded.
+    """
+
+    rate_hz: float = opt(
+        const.CONTROL_RATE_HZ, min=10.0, max=1000.0, doc="control loop ticks per second"
+    )
+    max_speed_m_s: float = opt(2.0, min=0.0, max=10.0, doc="robot speed limit (commands too)")
+    max_accel_m_s2: float = opt(3.0, min=0.0, max=50.0, doc="robot acceleration limit")
+    max_turn_rate_rad_s: float = opt(4.0, min=0.0, max=50.0, doc="turn rate limit (commands too)")
+    velocity_timeout_s: float = opt(
+        const.VELOCITY_COMMAND_TIMEOUT_S, min=0.05, max=10.0,
+        doc="a velocity command without its own timeout lapses after this",
+    )  # fmt: skip
+    max_turn_accel_rad_s2: float = opt(12.0, min=0.0, max=200.0, doc="turn acceleration limit")
     position_gain_1_s: float = opt(2.5, min=0.0, max=100.0, doc="go-to-point speed per m of error")
     heading_gain_1_s: float = opt(4.0, min=0.0, max=100.0, doc="turn rate per rad of error")
     goal_tolerance_m: float = opt(0.03, min=0.001, doc="goal reached within this distance")
@@ -417,12 +498,22 @@ class ControlSection:
 
 @dataclass(frozen=True)
 class NetSection:
-    """ZeroMQ endpoints (DESIGN.md section 6)."""
+    """ZeroMQ endpoints (the messages: robotd/net/messages.schema.json).
 
-    pub_endpoint: str = opt("tcp://*:5556")
-    cmd_endpoint: str = opt("tcp://127.0.0.1:5557")
-    pose_rate_hz: float = opt(const.POSE_RATE_HZ, min=0.1, max=1000.0)
-    health_rate_hz: float = opt(const.HEALTH_RATE_HZ, min=0.1, max=100.0)
+    Change when: the base station is on another machine (cmd_endpoint off loopback needs
+    CURVE keys: docs/SECURITY.md).
+    """
+
+    pub_endpoint: str = opt("tcp://*:5556", doc="PUB socket: pose, health, cnn, markers")
+    cmd_endpoint: str = opt(
+        "tcp://127.0.0.1:5557", doc="command socket; off loopback it needs CURVE keys"
+    )
+    pose_rate_hz: float = opt(
+        const.POSE_RATE_HZ, min=0.1, max=1000.0, doc="periodic pose messages per second"
+    )
+    health_rate_hz: float = opt(
+        const.HEALTH_RATE_HZ, min=0.1, max=100.0, doc="health messages per second"
+    )
     # Security (robotd/net/security.py, docs/SECURITY.md): a cmd_endpoint the network can
     # reach needs both keys, else the daemon refuses to start.
     cmd_curve_key: str = opt(
@@ -433,11 +524,16 @@ class NetSection:
 
 @dataclass(frozen=True)
 class SimSection:
-    """The simulated robot and world (robotd.sim)."""
+    """The simulated robot and world (robotd.sim).
 
-    seed: int = opt(0, min=0)
+    Change when: testing robotd against other conditions; unused on a real robot.
+    """
+
+    seed: int = opt(
+        0, min=0, doc="the simulated world's random seed (the same seed: the same match)"
+    )
     realtime: bool = opt(True, doc="false: run as fast as possible")
-    opponents: int = opt(3, min=0, max=10)
+    opponents: int = opt(3, min=0, max=10, doc="other robots driving on the field")
     camera_height_m: float = opt(0.65, min=0.05, max=3.0, doc="mirror viewpoint above the floor")
     robot_height_m: float = opt(0.75, min=0.05, max=3.0, doc="other robots' height (occlusion)")
     robot_radius_m: float = opt(0.25, min=0.05, max=1.0, doc="robots' footprint radius")
@@ -466,9 +562,14 @@ class SimSection:
 
 @dataclass(frozen=True)
 class LogSection:
-    """Logging to stdout (the journal under systemd)."""
+    """Logging to stdout (the journal under systemd).
 
-    level: str = opt("INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    Change when: debugging (DEBUG), or to quieten the journal.
+    """
+
+    level: str = opt(
+        "INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), doc="least severe message logged"
+    )
 
 
 @dataclass(frozen=True)
