@@ -21,8 +21,11 @@ WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
   pause stops every thread, so it must stay well under the MCU's 200 ms watchdog.
 
 The stage's timing is the run itself (one call), in a fresh interpreter (the suite's own
-process carries the earlier stages' libraries and threads). The other stages time one control tick,
-one pose publication and one health message on a daemon that is not running.
+process carries the earlier stages' libraries and threads). ``daemon.command_flood``
+(:mod:`robotd.bench.flood`) is the same run with a peer flooding the command socket in
+some of its windows: the control jitter with and without the flood. The other stages
+time one control tick, one pose publication and one health message on a daemon that is
+not running.
 Run them with ``robotd bench --area daemon`` or ``python -m robotd.bench.daemon [--json]
 [--rt [PRIORITY]]``; ``--rt`` runs the daemon under SCHED_FIFO as the systemd unit does.
 """
@@ -292,9 +295,13 @@ def _health_message() -> Callable[[], Any]:
 
 
 def stages() -> list[Stage]:
-    """The real-time run, then one control tick, one pose publication, one health message."""
+    """The real-time run, the same under a command flood, then one control tick, one pose
+    publication, one health message."""
+    from robotd.bench.flood import command_flood_stage
+
     return [
         _realtime_stage(),
+        command_flood_stage(),
         Stage("daemon.control_tick", _control_tick, n=2000, warmup=100),
         Stage("daemon.pose_publish", _pose_publish, n=2000, warmup=100),
         Stage("daemon.health_message", _health_message, n=200, warmup=10),

@@ -35,9 +35,11 @@ counters, the commands task's restarts, the server's own cost per request kind
 (``request_cost_us``, timed on the running daemon after the windows), and ``targets``.
 
 Run it with ``robotd bench --area daemon --only command_flood`` or ``python -m
-robotd.bench.flood [--json] [--set KEY=VALUE ...]``; ``python -m robotd.bench.flood
-flooder ENDPOINT`` is the flooder process (commands ``on``, ``off``, ``quit`` on stdin,
-one JSON line per ``off`` on stdout).
+robotd.bench.flood [--json] [--mix all|malformed|status] [--rt [PRIORITY]] [--set
+KEY=VALUE ...]`` (``--mix``: only one half of :data:`MIX`; ``--rt``: the daemon under
+SCHED_FIFO, as ``robotd.bench.daemon --rt``); ``python -m robotd.bench.flood flooder
+ENDPOINT`` is the flooder process (commands ``on``, ``off``, ``quit`` on stdin, one JSON
+line per ``off`` on stdout).
 """
 
 from __future__ import annotations
@@ -85,6 +87,8 @@ MALFORMED: Final[tuple[tuple[str, bytes], ...]] = (
 )
 STATUS: Final = ("status", b'{"cmd": "status"}')
 MIX: Final = (*MALFORMED, STATUS, STATUS)  # 2 of 8 valid
+# --mix: the default, and the two halves of it alone (what the flood's cost comes from)
+MIXES: Final = {"all": MIX, "malformed": MALFORMED, "status": (STATUS,)}
 # encode() writes {"v":1,"ok":...} compactly, in that order (robotd.net.schema.ok_reply)
 OK_PREFIX: Final = b'{"v":1,"ok":true'
 FLOOD_TARGETS: Final = {
@@ -112,6 +116,8 @@ def lower_priority(sched: str) -> str:
     if sched == "nice":
         os.nice(19 - os.nice(0))
         return "nice 19"
+    with contextlib.suppress(AttributeError, OSError):  # started by a SCHED_FIFO daemon
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     return "normal"
 
 
@@ -144,6 +150,7 @@ def run_flooder(
     *,
     window: int = WINDOW,
     sched: str = "idle",
+    mix: str = "all",
     commands: Iterable[str],
     out: TextIO,
 ) -> None:
@@ -153,7 +160,9 @@ def run_flooder(
     ``off`` once the requests in flight are answered (or DRAIN_TIMEOUT_S passed):
     requests sent, replies received, ``ok`` replies, ``status`` sent, replies never
     received (``lost``), the burst's wall and CPU seconds, the mean in-flight count.
+    ``mix``: a key of :data:`MIXES`, the requests sent in turn.
     """
+    payloads = MIXES[mix]
     policy = lower_priority(sched)  # before the context: its I/O thread inherits it
     ctx = zmq.Context()
     sock = ctx.socket(zmq.DEALER)
@@ -184,7 +193,7 @@ def run_flooder(
             if frames[-1].startswith(OK_PREFIX):
                 counts.ok += 1
 
-    emit({"ready": True, "sched": policy, "window": window, "pid": os.getpid()})
+    emit({"ready": True, "sched": policy, "window": window, "mix": mix, "pid": os.getpid()})
     flooding, inflight, i = False, 0, 0
     counts = _FloodCounts()
     try:
@@ -211,7 +220,7 @@ def run_flooder(
             if not flooding:
                 continue
             while inflight < window:
-                kind, payload = MIX[i % len(MIX)]
+                kind, payload = payloads[i % len(payloads)]
                 try:
                     sock.send_multipart([b"", payload], zmq.NOBLOCK)
                 except zmq.Again:
@@ -230,16 +239,17 @@ def run_flooder(
 
 
 def _flooder_main(argv: list[str]) -> int:
-    """``flooder ENDPOINT [--window N] [--sched idle|nice|normal]``."""
+    """``flooder ENDPOINT [--window N] [--sched idle|nice|normal] [--mix all|...]``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m robotd.bench.flood flooder")
     parser.add_argument("endpoint")
     parser.add_argument("--window", type=int, default=WINDOW)
     parser.add_argument("--sched", choices=("idle", "nice", "normal"), default="idle")
+    parser.add_argument("--mix", choices=tuple(MIXES), default="all")
     args = parser.parse_args(argv)
-    run_flooder(args.endpoint, window=args.window, sched=args.sched, commands=sys.stdin,
-                out=sys.stdout)  # fmt: skip
+    run_flooder(args.endpoint, window=args.window, sched=args.sched, mix=args.mix,
+                commands=sys.stdin, out=sys.stdout)  # fmt: skip
     return 0
 
 
@@ -252,12 +262,12 @@ class FlooderProcess:
 
     @classmethod
     async def start(
-        cls, endpoint: str, *, window: int = WINDOW, sched: str = "idle"
+        cls, endpoint: str, *, window: int = WINDOW, sched: str = "idle", mix: str = "all"
     ) -> FlooderProcess:
         """Start the flooder connected to ``endpoint``; returns once it says it is ready."""
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "robotd.bench.flood", "flooder", endpoint,
-            "--window", str(window), "--sched", sched,
+            "--window", str(window), "--sched", sched, "--mix", mix,
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
         )  # fmt: skip
         try:
@@ -513,13 +523,19 @@ async def _flood_run(
     pattern: tuple[str, ...] = PATTERN,
     window: int = WINDOW,
     flooder_sched: str = "idle",
+    mix: str = "all",
+    rt_priority: int | None = None,
+    cost_repeats: int = COST_REPEATS,
 ) -> dict[str, Any]:
-    from robotd.bench.daemon import KEEP_ALL
+    """The run of the module docstring; its metrics. ``flooder_sched``, ``mix``: the
+    flooder's (:func:`run_flooder`); ``rt_priority``: the daemon under SCHED_FIFO."""
+    from robotd.bench.daemon import KEEP_ALL, _set_fifo
     from robotd.daemon.service import Daemon
     from robotd.daemon.simproc import SimRobotProcess
 
     sim = SimRobotProcess(cfg)
-    await sim.start()
+    await sim.start()  # before SCHED_FIFO: the simulator is "the hardware"
+    policy = "normal" if rt_priority is None else _set_fifo(rt_priority)
     daemon = await asyncio.to_thread(Daemon, cfg, sim=sim)
     task = asyncio.create_task(daemon.run(signals=False))
     probe_ctx = zmq.asyncio.Context()
@@ -530,7 +546,7 @@ async def _flood_run(
             await daemon.ready.wait()
         assert daemon.cmd is not None
         flooder = await FlooderProcess.start(daemon.cmd.endpoint, window=window,
-                                             sched=flooder_sched)  # fmt: skip
+                                             sched=flooder_sched, mix=mix)  # fmt: skip
         await asyncio.sleep(warmup_s)
         conds = {
             "off": _Condition(LatencyStats(KEEP_ALL)),
@@ -572,7 +588,8 @@ async def _flood_run(
             "flooder_cpu_pct": 100.0 * sum(b["cpu_s"] for b in bursts) / on_s,
             "flooder_sched": flooder.ready["sched"],
             "flood_window": window,
-            "flood_mix": [kind for kind, _ in MIX],
+            "flood_mix": [kind for kind, _ in MIXES[mix]],
+            "scheduling": policy,
         })  # fmt: skip
         j0, j1 = out["control_jitter_p99_ms"], out["control_jitter_p99_ms_flood"]
         out["control_jitter_p99_flood_ratio"] = j1 / j0 if j0 else None
@@ -593,7 +610,7 @@ async def _flood_run(
         })  # fmt: skip
         out["targets"] = _targets(out)
         # last: it sends requests of its own through the server (counted above already)
-        out["request_cost_us"] = await request_costs(daemon)
+        out["request_cost_us"] = await request_costs(daemon, cost_repeats)
     finally:
         if flooder is not None:
             await flooder.close()
@@ -641,17 +658,23 @@ def command_flood_stage() -> Stage:
 
 
 def main(argv: list[str]) -> int:
-    """``python -m robotd.bench.flood [--json] [--set KEY=VALUE ...]``, or ``flooder ...``."""
+    """``python -m robotd.bench.flood [--json] [--mix all|malformed|status] [--rt [PRIORITY]]
+    [--set KEY=VALUE ...]``, or ``flooder ...`` (the flooder process)."""
     if argv[:1] == ["flooder"]:
         return _flooder_main(argv[1:])
-    from robotd.bench.daemon import bench_config
+    from robotd.bench.daemon import UNIT_RT_PRIORITY, bench_config
     from robotd.commands.common import print_json_line, print_table
 
     sets = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--set"]
-    metrics = flood_metrics(bench_config(*sets))
+    mix = argv[argv.index("--mix") + 1] if "--mix" in argv[:-1] else "all"
+    rt = None
+    if "--rt" in argv:  # --rt [PRIORITY]: the unit's scheduling, as robotd.bench.daemon
+        nxt = argv[argv.index("--rt") + 1] if argv.index("--rt") + 1 < len(argv) else ""
+        rt = int(nxt) if nxt.isdigit() else UNIT_RT_PRIORITY
+    metrics = flood_metrics(bench_config(*sets), mix=mix, rt_priority=rt)
     metrics["settings"] = sets
-    print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}; "
-          f"flooder {metrics['flooder_sched']}")  # fmt: skip
+    print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}; daemon "
+          f"{metrics['scheduling']}; flooder {metrics['flooder_sched']}, mix {mix}")  # fmt: skip
     rows = [
         [key, judged["value"], judged["target"],
          {None: "n/a", True: "ok", False: "MISS"}[judged["met"]]]
