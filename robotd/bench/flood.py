@@ -27,8 +27,11 @@ fresh interpreter, with flood-off and flood-on windows in the same run:
   about one of the flooder's, plus those handled before the prober's turn on the loop).
 
 Reported in the extras (``*_flood`` is the flood condition): control jitter p50/p99 and
-ticks skipped, pose rates, the daemon's CPU, frames rendered and CNN results (the
-simulator is SCHED_IDLE too and competes with the flooder), the requests sent, answered
+ticks skipped, pose rates, the daemon's CPU, the event-loop thread's CPU and its time
+runnable but waiting for a CPU (``loop_thread_waiting_for_cpu_pct``, from schedstat),
+frames rendered and CNN results (the simulator is SCHED_IDLE too: where the machine has
+no CPU to spare it renders fewer frames, and the daemon then has less vision work in that
+condition; compare ``frames_rendered_hz``), the requests sent, answered
 and handled per second, the flooder's mean in-flight count (near WINDOW: the server is
 the bottleneck; far below: the flooder was starved of CPU), the command server's
 counters, the commands task's restarts, the server's own cost per request kind
@@ -393,6 +396,8 @@ class _Condition:
     frames: int = 0
     cnn: int = 0
     cpu_s: float = 0.0
+    loop_cpu_s: float = 0.0
+    loop_wait_s: float = 0.0
     handled: int = 0
     probes: list[Probe] = field(default_factory=list)
     probe_timeouts: int = 0
@@ -404,10 +409,24 @@ def _handled(daemon: Daemon) -> int:
     return cmd.served + cmd.refused + cmd.bad_envelopes
 
 
+def _loop_thread_sched() -> tuple[float, float]:
+    """(seconds on a CPU, seconds runnable but waiting for one) of the calling thread, the
+    event loop's (/proc/thread-self/schedstat); zeros where that is not available."""
+    try:
+        with open("/proc/thread-self/schedstat", encoding="ascii") as fh:
+            on_cpu, waiting = fh.read().split()[:2]
+    except (OSError, ValueError):
+        return 0.0, 0.0
+    return int(on_cpu) / 1e9, int(waiting) / 1e9
+
+
 def _snapshot(daemon: Daemon, sim: Any, threads: list[threading.Thread]) -> dict[str, float]:
     from robotd.bench.daemon import _thread_cpu_s
 
+    loop_cpu_s, loop_wait_s = _loop_thread_sched()
     return {
+        "loop_cpu_s": loop_cpu_s,
+        "loop_wait_s": loop_wait_s,
         "t": time.monotonic(),
         "poses": daemon.pose_seq,
         "periodic_poses": daemon.pose_loop.ticks,
@@ -442,7 +461,8 @@ async def _segment(
     cond.seconds += s1["t"] - s0["t"]
     for key in ("poses", "periodic_poses", "skipped", "frames", "cnn", "handled"):
         setattr(cond, key, getattr(cond, key) + int(s1[key] - s0[key]))
-    cond.cpu_s += s1["cpu_s"] - s0["cpu_s"]
+    for key in ("cpu_s", "loop_cpu_s", "loop_wait_s"):
+        setattr(cond, key, getattr(cond, key) + s1[key] - s0[key])
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -465,6 +485,8 @@ def _condition_metrics(cond: _Condition, suffix: str) -> dict[str, Any]:
         f"pose_rate_hz{suffix}": cond.poses / s,
         f"periodic_pose_rate_hz{suffix}": cond.periodic_poses / s,
         f"daemon_cpu_with_inference_pct{suffix}": 100.0 * cond.cpu_s / s,
+        f"loop_thread_cpu_pct{suffix}": 100.0 * cond.loop_cpu_s / s,
+        f"loop_thread_waiting_for_cpu_pct{suffix}": 100.0 * cond.loop_wait_s / s,
         f"frames_rendered_hz{suffix}": cond.frames / s,
         f"cnn_results_hz{suffix}": cond.cnn / s,
         f"requests_handled_per_s{suffix}": cond.handled / s,
