@@ -22,9 +22,10 @@ fresh interpreter, with flood-off and flood-on windows in the same run:
   NaN, an unknown key, a wrong type) and two valid ``status`` (the expensive valid one);
 - every PROBE_EVERY_S, in both conditions, a second peer (a fresh REQ socket in its own
   ZeroMQ context) sends ``stop``: ``stop_probe_ms`` is send -> reply on the connected
-  socket, ``stop_probe_total_ms`` includes the connection; ``stop_probe_handled`` is how
-  many requests the server handled meanwhile (libzmq's ROUTER fair-queues between peers:
-  about one of the flooder's, plus those handled before the prober's turn on the loop).
+  socket, ``stop_probe_total_ms`` includes the connection; ``stop_probe_ahead`` is how
+  many requests the server handled between the send and taking the ``stop`` (libzmq's
+  ROUTER fair-queues between peers: at most about one of the flooder's, plus any it had
+  dequeued already), ``stop_probe_handled`` those until the reply reached the prober.
 
 Reported in the extras (``*_flood`` is the flood condition): control jitter p50/p99 and
 ticks skipped, pose rates, the daemon's CPU, the event-loop thread's CPU and its time
@@ -325,12 +326,31 @@ class FlooderProcess:
 @dataclass(frozen=True)
 class Probe:
     """One request from a fresh REQ socket: ms from send to reply, from connect to reply,
-    requests the server handled between the send and the reply (the probe included), ok."""
+    requests the server handled between the send and the reply (the probe included), ok,
+    and ``ahead``: requests the server handled between the send and taking the probe's
+    own (None where that was not watched)."""
 
     reply_ms: float
     total_ms: float
     handled: int
     ok: bool
+    ahead: int | None = None
+
+
+class StopWatch:
+    """Wraps a daemon's ``stop`` handler to note the server's request count when a
+    ``stop`` reaches it (the flooder sends none: every ``stop`` is a probe's)."""
+
+    def __init__(self, daemon: Daemon) -> None:
+        self.taken_at: int | None = None
+        handler = daemon.commands
+        real = handler._cmd_stop
+
+        def stop() -> dict[str, Any]:
+            self.taken_at = _handled(daemon)
+            return real()
+
+        setattr(handler, "_cmd_stop", stop)  # noqa: B010 (an instance attribute over the method)
 
 
 async def probe(
@@ -338,13 +358,17 @@ async def probe(
     ctx: zmq.asyncio.Context,
     handled: Callable[[], int],
     command: bytes = PROBE_COMMAND,
+    watch: StopWatch | None = None,
 ) -> Probe:
     """Send ``command`` from a fresh REQ socket; ``handled()``: the server's request count.
 
     The socket has ZMQ_IMMEDIATE set, so its send succeeds only once the connection is
     up: the send -> reply time is then the server's share, the connection excluded.
+    ``watch``: the daemon's :class:`StopWatch`, for :attr:`Probe.ahead`.
     Raises TimeoutError after PROBE_TIMEOUT_S.
     """
+    if watch is not None:
+        watch.taken_at = None
     sock = ctx.socket(zmq.REQ)
     sock.setsockopt(zmq.LINGER, 0)
     sock.setsockopt(zmq.IMMEDIATE, 1)
@@ -363,8 +387,9 @@ async def probe(
         t1, n1 = time.perf_counter(), handled()
     finally:
         sock.close(linger=0)
+    taken = None if watch is None else watch.taken_at
     return Probe((t1 - t_send) * 1e3, (t1 - t_connect) * 1e3, n1 - n0,
-                 raw.startswith(OK_PREFIX))  # fmt: skip
+                 raw.startswith(OK_PREFIX), None if taken is None else taken - n0)  # fmt: skip
 
 
 # --- the run ------------------------------------------------------------------------------
@@ -439,7 +464,12 @@ def _snapshot(daemon: Daemon, sim: Any, threads: list[threading.Thread]) -> dict
 
 
 async def _segment(
-    daemon: Daemon, sim: Any, cond: _Condition, seconds: float, probe_ctx: zmq.asyncio.Context
+    daemon: Daemon,
+    sim: Any,
+    cond: _Condition,
+    seconds: float,
+    probe_ctx: zmq.asyncio.Context,
+    watch: StopWatch | None = None,
 ) -> None:
     from robotd.bench.daemon import _daemon_threads
 
@@ -453,7 +483,7 @@ async def _segment(
             continue  # no probe that would run on past the window
         try:
             cond.probes.append(
-                await probe(daemon.cmd.endpoint, probe_ctx, lambda: _handled(daemon))
+                await probe(daemon.cmd.endpoint, probe_ctx, lambda: _handled(daemon), watch=watch)
             )
         except TimeoutError:
             cond.probe_timeouts += 1
@@ -477,6 +507,7 @@ def _condition_metrics(cond: _Condition, suffix: str) -> dict[str, Any]:
     s = cond.seconds or float("nan")
     replies = [p.reply_ms for p in cond.probes]
     totals = [p.total_ms for p in cond.probes]
+    aheads = [p.ahead for p in cond.probes if p.ahead is not None]
     return {
         f"control_jitter_p99_ms{suffix}": jitter["p99"],
         f"control_jitter_p50_ms{suffix}": jitter["p50"],
@@ -500,6 +531,8 @@ def _condition_metrics(cond: _Condition, suffix: str) -> dict[str, Any]:
         f"stop_probe_total_ms_max{suffix}": max(totals, default=None),
         f"stop_probe_handled_p50{suffix}": _pct([float(p.handled) for p in cond.probes], 0.5),
         f"stop_probe_handled_max{suffix}": max((p.handled for p in cond.probes), default=None),
+        f"stop_probe_ahead_p50{suffix}": _pct([float(a) for a in aheads], 0.5),
+        f"stop_probe_ahead_max{suffix}": max(aheads, default=None),
     }
 
 
@@ -576,6 +609,7 @@ async def _flood_run(
         }
         discard = LatencyStats(KEEP_ALL)  # the settle time after each switch
         tee = JitterTee(discard)
+        watch = StopWatch(daemon)
         daemon.motion.loop.jitter = tee
         daemon.health.component("control").latencies["jitter"] = tee
         bursts: list[dict[str, Any]] = []
@@ -590,7 +624,7 @@ async def _flood_run(
                 state = want
                 await asyncio.sleep(settle_s)
             tee.into = conds[want].jitter
-            await _segment(daemon, sim, conds[want], segment_s, probe_ctx)
+            await _segment(daemon, sim, conds[want], segment_s, probe_ctx, watch)
         tee.into = discard
         if state == "on":
             bursts.append(await flooder.off())

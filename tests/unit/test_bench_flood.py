@@ -103,6 +103,7 @@ async def test_a_short_flood_run_reports_both_conditions() -> None:
     assert out["control_ticks"] > 0 and out["control_ticks_flood"] > 0
     assert out["stop_probes"] >= 1 and out["stop_probes_flood"] >= 1
     assert out["stop_probes_not_ok"] == out["stop_probes_not_ok_flood"] == 0
+    assert out["stop_probe_ahead_max_flood"] >= 0  # the stop handler was watched
     assert out["requests_handled_per_s_flood"] > 0
     assert out["commands_served"] >= out["flood_status_sent"] + out["stop_probes_flood"]
     assert set(out["request_cost_us"]) == {kind for kind, _ in flood.MIX}
