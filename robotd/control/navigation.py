@@ -21,11 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import ControlSection
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass(frozen=True)
@@ -191,7 +188,7 @@ class GoToPoint:
         lim = self.limits
         dx, dy = self.goal.x - x, self.goal.y - y
         d = math.hypot(dx, dy)
-        e = _wrap(self.goal.theta - theta)
+        e = wrap_angle(self.goal.theta - theta)
         speed = min(lim.max_speed_m_s, self.kp * d, math.sqrt(2.0 * lim.max_accel_m_s2 * d))
         turn = min(
             lim.max_turn_rate_rad_s,

@@ -26,6 +26,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.errors import ConfigError
 
 # Consecutive refused fixes agree when the second follows from the first at no more than
@@ -65,13 +66,13 @@ class Mount:
     def camera_from_robot(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
         """Camera (x, y, yaw) in frame F for the robot at (x, y, θ)."""
         dx, dy = self._offset_f(theta)
-        return x + dx, y + dy, _wrap(theta + self.yaw_rad)
+        return x + dx, y + dy, wrap_angle(theta + self.yaw_rad)
 
     def robot_from_camera(
         self, x: float, y: float, yaw: float, cov3: np.ndarray | None = None
     ) -> tuple[float, float, float, np.ndarray | None]:
         """Robot (x, y, θ) and its 3x3 covariance from the camera's (x, y, yaw, cov3)."""
-        theta = _wrap(yaw - self.yaw_rad)
+        theta = wrap_angle(yaw - self.yaw_rad)
         dx, dy = self._offset_f(theta)
         if cov3 is None:
             return x - dx, y - dy, theta, None
@@ -127,7 +128,7 @@ class RejectStreak:
             dt = abs(t_ns - prev[0]) / 1e9
             agrees = (
                 math.hypot(x - prev[1], y - prev[2]) <= AGREE_SPEED_M_S * dt + AGREE_M
-                and abs(_wrap(theta - prev[3])) <= AGREE_TURN_RAD_S * dt + AGREE_RAD
+                and abs(wrap_angle(theta - prev[3])) <= AGREE_TURN_RAD_S * dt + AGREE_RAD
             )
         self.count = self.count + 1 if agrees else 1
         self._last = (t_ns, x, y, theta)
@@ -136,7 +137,3 @@ class RejectStreak:
             self.accepted()
             return True
         return False
-
-
-def _wrap(a: float) -> float:
-    return math.remainder(a, math.tau)

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.daemon.frames import next_frame, same_image
 from robotd.daemon.markers_fix import Mount, RejectStreak, ekf_covariance
@@ -300,7 +301,7 @@ class MarkersTask:
             "%d marker fixes in a row agree with each other and not with the filter "
             "(off by %.2f m, %.1f deg): resetting the pose to the markers' fix",
             self.cfg.markers.reinit_after_rejects, math.hypot(x - est.x, y - est.y),
-            math.degrees(math.remainder(theta - est.theta, math.tau)),
+            math.degrees(wrap_angle(theta - est.theta)),
         )  # fmt: skip
         self.daemon.health.component("markers").fault("reinits")
         self.daemon.ekf.set_pose(t_ns, x, y, theta)

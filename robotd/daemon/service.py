@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 import zmq.asyncio
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.daemon.affinity import LoopCpuPinning
 from robotd.daemon.commands import CommandHandler
@@ -398,7 +399,7 @@ class Daemon:
         if self.sim is not None:
             tx, ty, tth = self.sim.pose
             out["truth_error_m"] = math.hypot(est.x - tx, est.y - ty)
-            out["truth_heading_error_deg"] = math.degrees(math.remainder(est.theta - tth, math.tau))
+            out["truth_heading_error_deg"] = math.degrees(wrap_angle(est.theta - tth))
         return out
 
     async def _command_task(self) -> None:

@@ -26,7 +26,6 @@ import asyncio
 import bisect
 import dataclasses
 import logging
-import math
 import threading
 import time
 from collections import deque
@@ -35,6 +34,7 @@ from typing import Any, Final, Protocol
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.errors import HardwareError
 from robotd.sensors.camera.base import DeviceGoneError
@@ -384,8 +384,8 @@ class SimRobot:
             t_ns = min(t_ns, poses[-1][0] + int(EXTRAPOLATE_MAX_S * 1e9))
         (t0, x0, y0, th0), (t1, x1, y1, th1) = poses[i - 1], poses[i]
         a = (t_ns - t0) / (t1 - t0) if t1 > t0 else 1.0
-        dth = math.remainder(th1 - th0, math.tau)
-        return x0 + a * (x1 - x0), y0 + a * (y1 - y0), math.remainder(th0 + a * dth, math.tau)
+        dth = wrap_angle(th1 - th0)
+        return x0 + a * (x1 - x0), y0 + a * (y1 - y0), wrap_angle(th0 + a * dth)
 
     def render_equirect(self, t_ns: int) -> np.ndarray:
         """The 360 camera's frame of the world at capture time ``t_ns`` (the grab thread's)."""

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import Config
 from robotd.field import field_preset
 from robotd.fusion import model as m
@@ -244,19 +245,19 @@ class PoseEkf(VisionFixes):
         malformed covariance.
         """
         r = np.asarray(cov3, dtype=np.float64)
-        z = np.array([x, y, m.wrap(theta)], dtype=np.float64)
+        z = np.array([x, y, wrap_angle(theta)], dtype=np.float64)
         if r.shape != (3, 3) or not (np.all(np.isfinite(r)) and np.all(np.isfinite(z))):
             raise ValueError(f"pose fix needs finite x, y, theta and cov3 (3, 3); got {cov3!r}")
         return self._add("pose", t_ns, (z, 0.5 * (r + r.T), source))
 
     def set_pose(self, t_ns: int, x: float, y: float, theta: float) -> bool:
         """Force the pose (m, m, rad) at ``t_ns``, e.g. the robot placed on a known spot."""
-        return self._add("set", t_ns, (float(x), float(y), m.wrap(theta)))
+        return self._add("set", t_ns, (float(x), float(y), wrap_angle(theta)))
 
     def set_heading(self, t_ns: int, theta: float) -> bool:
         """Force the heading (rad) at ``t_ns`` and keep the position: the paper's button
         (robot placed along +y_f: θ = π/2)."""
-        return self._add("heading", t_ns, (m.wrap(theta),))
+        return self._add("heading", t_ns, (wrap_angle(theta),))
 
     # ---------------------------------------------------------------- outputs
 
@@ -414,9 +415,10 @@ class PoseEkf(VisionFixes):
             return ok
         kf = self._kf
         sigma = math.radians(p.gyro_heading_sigma_deg)
-        offset = m.wrap(heading - float(kf.x[m.TH]))
+        offset = wrap_angle(heading - float(kf.x[m.TH]))
         last = self._gyro_offset
-        if last is not None and abs(m.wrap(offset - last)) > math.radians(p.gyro_heading_jump_deg):
+        jump_rad = math.radians(p.gyro_heading_jump_deg)
+        if last is not None and abs(wrap_angle(offset - last)) > jump_rad:
             kf.x[m.TH] = heading
             kf.P[m.TH, :] = 0.0
             kf.P[:, m.TH] = 0.0
@@ -424,12 +426,12 @@ class PoseEkf(VisionFixes):
             if first:
                 self.stats.heading_resets += 1
                 log.info("gyro heading re-referenced (heading button?): jump of %.1f deg",
-                         math.degrees(m.wrap(offset - last)))  # fmt: skip
+                         math.degrees(wrap_angle(offset - last)))  # fmt: skip
         elif kf.P[m.TH, m.TH] > sigma * sigma:
             rh = np.array([[sigma * sigma]])
             hx = np.array([kf.x[m.TH]])
             self._update(m.H_HEADING, hx, np.array([heading]), rh, m.residual_heading, None)
-        self._gyro_offset = m.wrap(heading - float(kf.x[m.TH]))
+        self._gyro_offset = wrap_angle(heading - float(kf.x[m.TH]))
         return ok
 
 

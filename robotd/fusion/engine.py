@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import FusionSection
 from robotd.field import Grid
 from robotd.fusion import model as m
@@ -100,7 +101,7 @@ class EkfEngine:
         self.gyro_limit_rad_s = GYRO_SATURATION * math.radians(gyro_range_dps)
         self.stats = FusionStats()
         self._kf = _Kf()
-        self._kf.x[:] = (x0, y0, m.wrap(theta0), 0.0, 0.0, 0.0, 1.0, 1.0)
+        self._kf.x[:] = (x0, y0, wrap_angle(theta0), 0.0, 0.0, 0.0, 1.0, 1.0)
         sig = params.init_sigma_m
         self._kf.P = np.diag(
             [sig**2, sig**2, math.radians(params.init_sigma_deg) ** 2, 1.0, 1.0,
@@ -135,7 +136,7 @@ class EkfEngine:
         # Bookkeeping carried in snapshots: distance driven (m), last gyro-heading use,
         # last source, and per vision source (time, distance) of its last accepted fix.
         self._odometer = np.zeros(2)  # |Δx_f|, |Δy_f| driven, per axis
-        self._gyro_offset: float | None = None  # wrap(gyro heading − θ) at the last sample
+        self._gyro_offset: float | None = None  # wrap_angle(gyro heading − θ) at the last sample
         self._source = "init"
         self._vision: dict[str, tuple[int, FloatArray]] = {}
         # The newest CNN fix's capture time and position (m), accepted or not: a line fix
@@ -340,7 +341,7 @@ class EkfEngine:
             kf.update(z, lambda _x: h, lambda _x: hx, R=r, residual=residual)
         else:
             self._damped_update(h, y, r, damp)
-        kf.x[m.TH] = m.wrap(kf.x[m.TH])
+        kf.x[m.TH] = wrap_angle(kf.x[m.TH])
         kf.P = 0.5 * (kf.P + kf.P.T)
         return True, y
 

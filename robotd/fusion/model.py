@@ -39,13 +39,13 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from robotd.angles import wrap_angle
 from robotd.kinematics import field_to_robot
 
 FloatArray = npt.NDArray[np.float64]
 
 X, Y, TH, U, V, BIAS, CV, CW = range(8)
 DIM_X = 8
-TWO_PI = 2.0 * math.pi
 
 # Measurement matrices are constant for every source we fuse (all linear in the state
 # except through the angle wrap, which the residual handles).
@@ -57,14 +57,6 @@ H_HEADING: FloatArray = np.zeros((1, DIM_X))
 H_HEADING[0, TH] = 1.0
 
 
-def wrap(angle: float) -> float:
-    """Wrap an angle (rad) to (-π, π]."""
-    a = math.fmod(angle + math.pi, TWO_PI)
-    if a <= 0.0:
-        a += TWO_PI
-    return a - math.pi
-
-
 def residual_plain(z: FloatArray, hx: FloatArray) -> FloatArray:
     """z − h(x) for measurements without angles."""
     return z - hx
@@ -73,14 +65,14 @@ def residual_plain(z: FloatArray, hx: FloatArray) -> FloatArray:
 def residual_pose(z: FloatArray, hx: FloatArray) -> FloatArray:
     """z − h(x) for (x, y, θ) with the heading difference wrapped (filterpy ``residual``)."""
     y = z - hx
-    y[2] = wrap(float(y[2]))
+    y[2] = wrap_angle(float(y[2]))
     return y
 
 
 def residual_heading(z: FloatArray, hx: FloatArray) -> FloatArray:
     """z − h(x) for a lone heading, wrapped."""
     y = z - hx
-    y[0] = wrap(float(y[0]))
+    y[0] = wrap_angle(float(y[0]))
     return y
 
 
@@ -141,7 +133,7 @@ def propagate(
     ddy = s * u + c * v
     state[X] += dt * dx
     state[Y] += dt * dy
-    state[TH] = wrap(th + om * dt)
+    state[TH] = wrap_angle(th + om * dt)
     if accel is not None:
         state[U] = u + (accel[0] + om * v) * dt
         state[V] = v + (accel[1] - om * u) * dt

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.field import CELL_M, GRID_COLS, GRID_ROWS
 
 QUANT_VAR_M2 = CELL_M**2 / 12.0  # variance of a uniform error over one cell
@@ -92,7 +93,7 @@ def scenario(spec: ScenarioSpec, seed: int) -> Iterator[Sample]:
         vf = vf + dv * min(1.0, 3.0 * dt / max(np.hypot(*dv), 1e-9))
         om = 1.5 * math.sin(0.4 * t + phase) + 0.8 * math.sin(1.3 * t)
         x, y, th = x + vf[0] * dt, y + vf[1] * dt, th + om * dt
-        th = math.atan2(math.sin(th), math.cos(th))
+        th = wrap_angle(th)
         if spec.kidnap_at_s is not None and not kidnapped and t >= spec.kidnap_at_s:
             kidnapped = True
             x = min(max(x + spec.kidnap_offset_m[0], 0.5), w_x - 0.5)

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.fusion import model as m
 from robotd.fusion.history import Event
 from robotd.fusion.resets import PoseResets
@@ -140,9 +141,9 @@ class VisionFixes(PoseResets):
         kf, p = self._kf, self.params
         if kf.P[m.TH, m.TH] > math.radians(p.line_heading_max_prior_deg) ** 2:
             return False  # the filter cannot tell which of the candidates it is
-        z = m.wrap(theta + round((float(kf.x[m.TH]) - theta) / period) * period)
+        z = wrap_angle(theta + round((float(kf.x[m.TH]) - theta) / period) * period)
         sig = max(sigma, math.radians(p.line_heading_min_sigma_deg))
-        y = m.wrap(z - float(kf.x[m.TH]))
+        y = wrap_angle(z - float(kf.x[m.TH]))
         # The chi2 gate alone would lock a confident filter out for good once its heading
         # drifted past ~3 std (P_θθ only shrinks while lines are refused); the lines are
         # never that wrong (robotd.vision.compass: max error ~1° on randomised frames), so

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.errors import ConfigError
-from robotd.markers.geometry import wrap_angle
 from robotd.markers.localizer import MarkerFix, MarkerLocalizer
 from robotd.markers.map import Marker, MarkerMap
 from robotd.markers.routes import REPORT_FIGURES, REPORT_POSITIONS_PER_S, report_route

@@ -26,14 +26,10 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from robotd.angles import wrap_angle
+
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a: float | FloatArray) -> float | FloatArray:
-    """Wrap radians to (-π, π]."""
-    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), TWO_PI)
-    return float(w) if np.ndim(w) == 0 else w
 
 
 def rot_x(a: float) -> FloatArray:
@@ -96,7 +92,7 @@ def bearing_to_equirect(
     az: float | FloatArray, el: float | FloatArray, width: int, height: int
 ) -> tuple[FloatArray, FloatArray]:
     """(azimuth, elevation) rad → equirectangular pixel coordinates; u in [-0.5, W - 0.5)."""
-    az_a = np.asarray(wrap_angle(np.asarray(az, dtype=np.float64)))
+    az_a = wrap_angle(np.asarray(az, dtype=np.float64))
     el_a = np.asarray(el, dtype=np.float64)
     u = np.mod((np.pi - az_a) * width / TWO_PI, width) - 0.5
     v = (np.pi / 2 - el_a) * height / np.pi - 0.5

@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.markers.detect import MarkerDetector, Observation, ring_views
-from robotd.markers.geometry import FloatArray, angle_between, world_to_camera_dirs, wrap_angle
+from robotd.markers.geometry import FloatArray, angle_between, world_to_camera_dirs
 from robotd.markers.map import Marker, MarkerMap, load_marker_map
 from robotd.markers.resection import Pose6, Resection, solve
 

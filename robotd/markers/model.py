@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.markers.detect import Observation
 from robotd.markers.geometry import (
     FloatArray,
@@ -22,7 +23,6 @@ from robotd.markers.geometry import (
     rot_z,
     rpy_to_matrix,
     tangent_basis,
-    wrap_angle,
 )
 from robotd.markers.map import MarkerMap
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robotd.markers.geometry import wrap_angle
+from robotd.angles import wrap_angle
 from robotd.markers.resection import Pose6
 
 ROUTE_NAMES = ("straight", "right", "left", "u")

@@ -29,10 +29,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.field import Grid
 from robotd.sim.omni import OmniRenderer
-from robotd.sim.trajectories import lawn_mower, wrap_angle
+from robotd.sim.trajectories import lawn_mower
 
 PLAN_VERSION = 1  # bump when plan_frames() changes what a (seed, frame) means
 HEADING_SECTORS = 8

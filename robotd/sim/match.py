@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import Config
 from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimiter
 from robotd.field import Grid, field_preset
@@ -357,7 +358,7 @@ class _MatchRig:
         self.gate.pose_seen(t_ns, est.sigma_xy_m)
         rx, ry, rth = self.ref.pose_at(t_match)
         vx, vy, om = self.ref.velocity_at(t_match)
-        dth = math.atan2(math.sin(rth - est.theta), math.cos(rth - est.theta))
+        dth = wrap_angle(rth - est.theta)
         want = FieldVelocity(
             vx + TRACK_GAIN_1_S * (rx - est.x),
             vy + TRACK_GAIN_1_S * (ry - est.y),

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.field import CELL_M, GRID_COLS, GRID_ROWS
 
 RECOVER_ERR_M = 0.5
@@ -80,7 +81,7 @@ def errors(trace: MatchTrace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t = np.asarray(trace.t_s)
     tr, es = np.asarray(trace.truth), np.asarray(trace.est)
     pos = np.hypot(tr[:, 0] - es[:, 0], tr[:, 1] - es[:, 1])
-    dth = np.angle(np.exp(1j * (tr[:, 2] - es[:, 2])))
+    dth = wrap_angle(tr[:, 2] - es[:, 2])
     return t, pos, dth
 
 

@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from robotd.angles import wrap_angle
+
 Colour = tuple[int, int, int]  # BGR, 0-255
 Uint8Array = npt.NDArray[np.uint8]
 FloatArray = npt.NDArray[np.float64]
@@ -81,7 +83,7 @@ def paint_cylinders(
             continue  # narrower than one column
         k0, k1 = k0 % n_phi, k0 % n_phi + (k1 - k0)
         ks = np.arange(k0, k1 + 1)
-        delta = np.mod(col_angle0 + ks * dcol - bearing + math.pi, TWO_PI) - math.pi
+        delta = wrap_angle(col_angle0 + ks * dcol - bearing)
         cos_d = dist * np.cos(delta)
         chord = np.sqrt(np.maximum(cyl.radius**2 - (dist * np.sin(delta)) ** 2, 0.0))
         s_in = cos_d - chord

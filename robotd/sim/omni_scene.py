@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.field import FieldGeometry
 from robotd.sim.omni_paint import Colour, Cylinder, Uint8Array
 
@@ -225,7 +226,7 @@ def _draw_body(rows: int, cols: int, rng: np.random.Generator | None) -> Uint8Ar
     body[np.broadcast_to(rods & (r > 0.3), (rows, cols))] = 150.0
     if rng is not None:  # a cable or a sticker of some colour
         centre = rng.uniform(0, 2 * np.pi)
-        patch = (np.abs(np.angle(np.exp(1j * (a - centre)))) < 0.3) & (r > 0.35) & (r < 0.6)
+        patch = (np.abs(wrap_angle(a - centre)) < 0.3) & (r > 0.35) & (r < 0.6)
         body[np.broadcast_to(patch, (rows, cols))] = rng.integers(0, 256, 3)
     return np.clip(body, 0, 255).astype(np.uint8)
 

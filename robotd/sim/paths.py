@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotd.angles import wrap_angle
+
 
 @dataclass(frozen=True)
 class _Piece:
@@ -64,7 +66,7 @@ class Path:
         turn = [0.0] * (len(pts))
         radius = [0.0] * (len(pts))
         for i in range(1, len(pts) - 1):
-            turn[i] = math.remainder(dirs[i] - dirs[i - 1], 2 * math.pi)
+            turn[i] = wrap_angle(dirs[i] - dirs[i - 1])
             half = abs(turn[i]) / 2.0
             if half < 1e-9 or fillet_m <= 0 or abs(half - math.pi / 2) < 1e-9:
                 continue  # straight on, no rounding asked, or a full reversal

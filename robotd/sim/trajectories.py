@@ -19,16 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Re-exported: robotd/sim/recording.py still imports wrap_angle from here; import it from
+# robotd.angles instead.
+from robotd.angles import wrap_angle as wrap_angle
 from robotd.sim.paths import Path, Profile
 
 Pose = tuple[float, float, float]
 Velocity = tuple[float, float, float]
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to (-π, π]."""
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 class Trajectory(ABC):

@@ -29,11 +29,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.field import Grid, field_preset
 from robotd.kinematics import OmniDrive, field_to_robot_matrix
 from robotd.sim.omni_paint import Lighting
-from robotd.sim.trajectories import Trajectory, match_random, wrap_angle
+from robotd.sim.trajectories import Trajectory, match_random
 
 BALL_FRICTION_M_S2 = 0.4  # rolling deceleration on carpet
 BALL_RESTITUTION = 0.5  # speed kept when bouncing off the carpet's edge

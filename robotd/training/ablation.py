@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
-from robotd.training.batches import wrap_angle
 from robotd.training.data import FrameSet, render_frames
 from robotd.training.evaluate import score
 from robotd.training.export import predict

@@ -5,13 +5,13 @@ torch-free (numpy + OpenCV); the trainer turns the arrays into tensors.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from robotd.angles import wrap_angle
 from robotd.field import Grid
 from robotd.training.data import FrameSet
 from robotd.vision.linemark import Encoding, heading_features
@@ -25,12 +25,6 @@ class Batch:
     heading: npt.NDArray[np.float32] | None
     cell: npt.NDArray[np.int64]
     xy: npt.NDArray[np.float64]
-
-
-def wrap_angle(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Wrap to (-π, π]."""
-    w = np.mod(np.asarray(a, dtype=np.float64) + math.pi, 2.0 * math.pi) - math.pi
-    return np.where(w == -math.pi, math.pi, w)
 
 
 def encode_images(

@@ -18,8 +18,8 @@ import numpy as np
 import onnx
 import torch
 
+from robotd.angles import wrap_angle
 from robotd.config import Config
-from robotd.training.batches import wrap_angle
 from robotd.training.data import FrameSet
 from robotd.training.model import PaperCnn, ProbabilityHead
 from robotd.vision.model_meta import (

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import Config
 from robotd.vision.mirror import MirrorCalibration
 
@@ -64,10 +65,7 @@ class CompassReading:
         """The heading (rad, (-π, π]) consistent with this reading nearest ``theta_rad``."""
         base = -self.psi_rad
         k = round((theta_rad - base) / QUARTER)
-        a = math.fmod(base + k * QUARTER + math.pi, 2 * math.pi)
-        if a <= 0.0:
-            a += 2 * math.pi
-        return a - math.pi
+        return wrap_angle(base + k * QUARTER)
 
 
 class LineCompass:

@@ -27,6 +27,7 @@ from typing import Any
 import zmq
 import zmq.asyncio
 
+from robotd.angles import wrap_angle
 from robotd.errors import CommandError
 from robotd.field import Grid
 from robotd.net.publisher import Publisher
@@ -39,10 +40,6 @@ from robotd.net.schema import (
     parse_command,
     pose_message,
 )
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 @dataclass
@@ -153,7 +150,7 @@ class FakeRobot:
             v = min(self.max_speed_m_s, dist / max(dt_s, 1e-6))
             if dist > 1e-6:
                 vx, vy = dx / dist * v, dy / dist * v
-            dth = 0.0 if gth is None else _wrap(gth - self.theta)
+            dth = 0.0 if gth is None else wrap_angle(gth - self.theta)
             lim = self.max_turn_rad_s * dt_s
             om = max(-lim, min(lim, dth)) / max(dt_s, 1e-6)
             if dist < 1e-3 and abs(dth) < 1e-3:
@@ -162,7 +159,7 @@ class FakeRobot:
             vx, vy, om = self.velocity
         self.x += vx * dt_s
         self.y += vy * dt_s
-        self.theta = _wrap(self.theta + om * dt_s)
+        self.theta = wrap_angle(self.theta + om * dt_s)
         self.moving = (vx, vy, om)
         self._var_xy = 0.004  # vision fixes keep the uncertainty down
 

@@ -19,6 +19,7 @@ import pytest
 import zmq
 import zmq.asyncio
 
+from robotd.angles import wrap_angle
 from robotd.config import load_config
 from robotd.daemon.service import Daemon
 from robotd.daemon.simrobot import SimRobot
@@ -82,9 +83,7 @@ def truth_error(d: Daemon) -> tuple[float, float]:
     assert d.sim is not None
     est = now_estimate(d)
     tx, ty, tth = d.sim.pose
-    return math.hypot(est.x - tx, est.y - ty), math.degrees(
-        abs(math.remainder(est.theta - tth, math.tau))
-    )
+    return math.hypot(est.x - tx, est.y - ty), math.degrees(abs(wrap_angle(est.theta - tth)))
 
 
 class Spy:
@@ -104,7 +103,7 @@ class Spy:
             if isinstance(d.sim, SimRobot):  # its pose history covers the last second
                 est = d.ekf.estimate(t_ns)
                 wx, wy, wth = d.sim.pose_at(t_ns)
-                dth = math.degrees(math.remainder(est.theta - wth, math.tau))
+                dth = math.degrees(wrap_angle(est.theta - wth))
                 self.errors.append((math.hypot(est.x - wx, est.y - wy), abs(dth)))
             return ok
 

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.config import load_config
 from robotd.daemon.markers_fix import Mount, RejectStreak, ekf_covariance
 from robotd.errors import ConfigError
@@ -45,11 +46,11 @@ def test_camera_offset_follows_the_robot_frame_convention() -> None:
 @pytest.mark.parametrize("theta", [-3.0, -1.0, 0.0, 0.7, 2.5, math.pi])
 def test_robot_from_camera_inverts_camera_from_robot(theta: float) -> None:
     cx, cy, cyaw = MOUNT.camera_from_robot(3.0, 4.0, theta)
-    assert abs(math.remainder(cyaw - theta - math.radians(30.0), math.tau)) < 1e-12
+    assert abs(wrap_angle(cyaw - theta - math.radians(30.0))) < 1e-12
     x, y, th, cov = MOUNT.robot_from_camera(cx, cy, cyaw)
     assert cov is None
     assert (x, y) == pytest.approx((3.0, 4.0), abs=1e-12)
-    assert abs(math.remainder(th - theta, math.tau)) < 1e-12
+    assert abs(wrap_angle(th - theta)) < 1e-12
 
 
 def test_covariance_goes_through_the_mount_jacobian() -> None:

@@ -9,6 +9,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.config import load_config
 from robotd.daemon.markers_fix import Mount
 from robotd.daemon.simpano import FIELD_MARKER_MAP, PanoramaCamera, hall_from_map, sim_map_path
@@ -129,7 +130,7 @@ def test_rendered_frames_localize_to_the_field_pose(camera, x, y, theta) -> None
     mount = Mount.from_config(cfg.markers)
     rx, ry, rth, _ = mount.robot_from_camera(fix.x, fix.y, fix.yaw)
     assert math.hypot(rx - x, ry - y) < 0.02
-    assert abs(math.remainder(rth - theta, math.tau)) < math.radians(0.2)
+    assert abs(wrap_angle(rth - theta)) < math.radians(0.2)
     assert abs(fix.z - cfg.markers.camera_height_m) < 0.02
 
 

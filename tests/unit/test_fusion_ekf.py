@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import Config
 from robotd.fusion import PoseEkf
 from robotd.kinematics import OmniDrive
@@ -75,7 +76,7 @@ def test_turning_circle_closes_and_heading_wraps() -> None:
         assert -math.pi < ekf.estimate().theta <= math.pi
     e = ekf.estimate()
     assert math.hypot(e.x - 3.0, e.y - 3.0) < 0.05
-    assert abs(math.remainder(e.theta - (math.pi - 0.05), math.tau)) < 0.02
+    assert abs(wrap_angle(e.theta - (math.pi - 0.05))) < 0.02
 
 
 def test_pose_update_across_the_pi_seam_moves_a_little_not_a_lap() -> None:
@@ -86,7 +87,7 @@ def test_pose_update_across_the_pi_seam_moves_a_little_not_a_lap() -> None:
     after = ekf.estimate()
     # The residual is +0.02 rad through π, so the heading moves towards the seam and
     # possibly across it; a naive subtraction would pull it by ~2π.
-    change = math.remainder(after.theta - before.theta, math.tau)
+    change = wrap_angle(after.theta - before.theta)
     assert 0.0 < change < 0.02
     assert -math.pi < after.theta <= math.pi
 
@@ -236,7 +237,7 @@ def test_wheel_turn_slip_calibrates_c_w_but_does_not_steer_the_heading() -> None
         if t % (10 * MS) == 0:
             ekf.update_odometry(t, 0.0, 0.0, 1.08)
     e = ekf.estimate()
-    assert abs(math.remainder(e.theta - 6.0, math.tau)) < 0.01  # the gyro's 6 rad
+    assert abs(wrap_angle(e.theta - 6.0)) < 0.01  # the gyro's 6 rad
     assert ekf.state[7] == pytest.approx(1.08, abs=0.01)  # c_w learned the slip
     assert e.omega == pytest.approx(1.0, abs=0.01)
 

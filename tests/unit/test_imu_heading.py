@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.sensors.clock import ManualClock
-from robotd.sensors.imu.heading import HeadingEstimator, wrap_angle
+from robotd.sensors.imu.heading import HeadingEstimator
 from robotd.sensors.imu.mpu6050 import Mpu6050
 from robotd.sensors.imu.mpu6050_source import Mpu6050Source
 from robotd.sim.fake_mpu6050 import FakeMPU6050
@@ -19,13 +20,6 @@ def feed_constant(h: HeadingEstimator, gz: float, seconds: float, rate_hz: float
     n = round(seconds * rate_hz)
     for i in range(1, n + 1) if h.samples else range(n + 1):
         h.update(t0 + round(i * 1e9 / rate_hz), gz)
-
-
-def test_wrap_angle_range() -> None:
-    assert wrap_angle(math.pi) == math.pi
-    assert wrap_angle(-math.pi) == math.pi
-    assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-    assert wrap_angle(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
 
 
 def test_eq7_signs_with_z_up_chip() -> None:

@@ -9,11 +9,11 @@ import threading
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.config.schema import ImuSection
 from robotd.sensors import open_imu
 from robotd.sensors.clock import ManualClock
 from robotd.sensors.imu import McuClockMapper, McuImuSource
-from robotd.sensors.imu.heading import wrap_angle
 from robotd.sim.fake_mpu6050 import FakeMPU6050
 
 

@@ -12,13 +12,13 @@ import math
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.markers.detect import MarkerDetector, Observation
 from robotd.markers.geometry import (
     angle_between,
     bearing_to_equirect,
     vector_to_bearing,
     world_to_camera_dirs,
-    wrap_angle,
 )
 from robotd.markers.map import load_marker_map
 from robotd.markers.resection import Pose6

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from robotd.angles import wrap_angle
 from robotd.markers.geometry import (
     angle_between,
     bearing_to_equirect,
@@ -22,7 +23,6 @@ from robotd.markers.geometry import (
     tangent_basis,
     vector_to_bearing,
     world_to_camera_dirs,
-    wrap_angle,
 )
 
 W, H = 2048, 1024

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.cli import main
 from robotd.config import load_config
 from robotd.errors import ConfigError
 from robotd.markers.evaluate import _surveyed
-from robotd.markers.geometry import wrap_angle
 from robotd.markers.localizer import MarkerLocalizer
 from robotd.markers.map import Marker, load_marker_map
 from robotd.markers.resection import Pose6

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.markers.detect import Observation
-from robotd.markers.geometry import world_to_camera_dirs, wrap_angle
+from robotd.markers.geometry import world_to_camera_dirs
 from robotd.markers.map import MarkerMap, load_marker_map
 from robotd.markers.resection import Pose6, solve
 

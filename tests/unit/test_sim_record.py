@@ -12,6 +12,7 @@ import pytest
 import zmq
 import zmq.asyncio
 
+from robotd.angles import wrap_angle
 from robotd.commands.record import record
 from robotd.errors import ConfigError
 from robotd.sensors.camera import EndOfStream, Frame
@@ -54,7 +55,7 @@ def test_frames_get_interpolated_labels(tmp_path):
         x, y, th = truth(t)
         assert float(r["x"]) == pytest.approx(x, abs=0.01)
         assert float(r["y"]) == pytest.approx(y, abs=0.01)
-        assert math.remainder(float(r["theta"]) - th, 2 * math.pi) == pytest.approx(0.0, abs=0.01)
+        assert wrap_angle(float(r["theta"]) - th) == pytest.approx(0.0, abs=0.01)
         assert r["file"].startswith(f"{int(r['cell']):03d}/") and (tmp_path / r["file"]).is_file()
         assert float(r["label_gap_s"]) <= 0.025 + 1e-9
 

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.config import load_config
 from robotd.sim import trajectories as tr
 from robotd.sim.clock import SimClock
@@ -162,7 +163,7 @@ def test_velocity_is_the_derivative_of_pose(make):
     dxy = np.diff(poses[:, :2], axis=0) / dt
     mid = (vels[1:, :2] + vels[:-1, :2]) / 2
     assert np.max(np.abs(dxy - mid)) < 0.05
-    dth = np.array([math.remainder(a, 2 * math.pi) for a in np.diff(poses[:, 2])]) / dt
+    dth = wrap_angle(np.diff(poses[:, 2])) / dt
     # Heading rates jump where an arc begins; away from those the derivative matches.
     assert np.median(np.abs(dth - (vels[1:, 2] + vels[:-1, 2]) / 2)) < 1e-3
     assert traj.velocity_at(traj.duration_s) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)

@@ -12,7 +12,7 @@ import pytest
 torch = pytest.importorskip("torch", reason="needs the train extra (torch)")
 
 from robotd.field import Grid  # noqa: E402
-from robotd.training.batches import make_batch, soft_targets, wrap_angle  # noqa: E402
+from robotd.training.batches import make_batch, soft_targets  # noqa: E402
 from robotd.training.data import FrameSet  # noqa: E402
 from robotd.training.model import (  # noqa: E402
     ArchSpec,
@@ -65,9 +65,6 @@ def test_split_and_soft_targets() -> None:
     t = soft_targets(xy, g, 0.15)
     assert t.sum(axis=1) == pytest.approx(1.0)
     assert t[0, 0] > 0.99 and t[1].argmax() == 0 and 0.3 < t[1, 1] < 0.5
-    assert wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi / 2])) == pytest.approx(
-        [np.pi, np.pi, -np.pi / 2]
-    )
 
 
 def synthetic_frames(n: int, seed: int) -> FrameSet:

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from robotd.angles import wrap_angle
 from robotd.vision.linemark import (
     Encoding,
     derotate,
@@ -60,7 +61,7 @@ def test_line_mark_points_along_plus_y_field(theta_deg: float) -> None:
     mean = pts.mean(axis=0)
     image_angle = math.atan2(-mean[1], mean[0])  # CCW with v up
     expected = math.radians(90.0) - th + math.radians(90.0)  # φ = 90° (the +y_f direction)
-    diff = (image_angle - expected + math.pi) % (2 * math.pi) - math.pi
+    diff = wrap_angle(image_angle - expected)
     assert abs(diff) < math.radians(1.0)
 
 
@@ -110,5 +111,5 @@ def test_derotate_puts_field_directions_at_fixed_angles(theta_deg: float) -> Non
     for phi_deg in (0.0, 70.0, 200.0):
         phi = math.radians(phi_deg)
         out = derotate(arrow_image(phi - th + math.pi / 2), th)
-        diff = (dot_angle(out) - phi + math.pi) % (2 * math.pi) - math.pi
+        diff = wrap_angle(dot_angle(out) - phi)
         assert abs(diff) < math.radians(2.0)

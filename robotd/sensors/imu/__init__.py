@@ -5,7 +5,7 @@ Build one from config with :func:`robotd.sensors.open_imu`.
 """
 
 from robotd.sensors.imu.calibration import BiasCalibrator, CalibrationResult
-from robotd.sensors.imu.heading import HeadingEstimator, wrap_angle
+from robotd.sensors.imu.heading import HeadingEstimator
 from robotd.sensors.imu.mcu import McuClockMapper, McuImuSource
 from robotd.sensors.imu.mpu6050 import ChipResetError, I2cTransientError, ImuReading, Mpu6050
 from robotd.sensors.imu.mpu6050_source import Mpu6050Source
@@ -24,5 +24,4 @@ __all__ = [
     "McuImuSource",
     "Mpu6050",
     "Mpu6050Source",
-    "wrap_angle",
 ]

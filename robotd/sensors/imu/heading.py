@@ -16,15 +16,11 @@ from __future__ import annotations
 import math
 import threading
 
+from robotd.angles import wrap_angle
+
 # A gap longer than this between two samples is counted (the integral bridges it with the
 # trapezoid of the two rates, which is the best guess but no longer a measurement).
 GAP_S = 0.05
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (−π, π]."""
-    w = math.remainder(a, math.tau)
-    return math.pi if w == -math.pi else w
 
 
 class HeadingEstimator:
