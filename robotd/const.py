@@ -1,10 +1,15 @@
-"""Timing and rate constants in one place, units in the names (STYLE.md point 7).
+"""Timing, rate and physical constants in one place, units in the names (STYLE.md point 7).
 
 Values that config may override are only the *defaults* here; config/schema.py
 refers to them so that the number lives in one place.
 """
 
 from __future__ import annotations
+
+# --- Physics -----------------------------------------------------------------
+# Standard gravity g0 (the CGPM's conventional value): the "g" of the MPU6050's accelerometer
+# ranges (±2 g ... ±16 g) and of every reading in g turned into m/s².
+STANDARD_GRAVITY_M_S2 = 9.80665
 
 # --- Sensors -----------------------------------------------------------------
 IMU_RATE_HZ = 200.0  # issue 4: >= 200 Hz gyro samples

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from robotd.config import load_config
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.fusion import ekf as ekf_module
 from robotd.fusion import model as m
 from robotd.fusion import resets
@@ -42,7 +43,7 @@ def _wrap() -> None:
         if self._motion_fn is not None:
             delay_ns = round(fm.GYRO_DELAY_S[self._regs[fm.CONFIG] & 0x07] * 1e9)
             _, a = self._motion_fn(t_ns - delay_ns)
-            if max(abs(a[0]), abs(a[1])) > 15 * fm.GRAVITY_M_S2:
+            if max(abs(a[0]), abs(a[1])) > 15 * STANDARD_GRAVITY_M_S2:
                 truth[t_ns] = (float(a[0]), float(a[1]))
         sample(self, t_ns, period_ns)
 

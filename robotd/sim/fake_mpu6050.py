@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from robotd.const import STANDARD_GRAVITY_M_S2
+
 # Registers (datasheet names).
 SMPLRT_DIV, CONFIG, GYRO_CONFIG, ACCEL_CONFIG = 0x19, 0x1A, 0x1B, 0x1C
 FIFO_EN, INT_PIN_CFG, INT_ENABLE, INT_STATUS = 0x23, 0x37, 0x38, 0x3A
@@ -56,7 +58,6 @@ _WRITABLE: dict[int, int] = {
     **{r: 0xFF for r in range(0x63, 0x68)},
 }  # fmt: skip
 FIFO_SIZE = 1024
-GRAVITY_M_S2 = 9.80665
 GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)  # FS_SEL 0..3
 ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)  # AFS_SEL 0..3
 # DLPF_CFG 0..6: gyro bandwidth (Hz) and delay (s), accel bandwidth (Hz).
@@ -128,7 +129,7 @@ class FakeMPU6050:
         self._lock = threading.RLock()
         self._motion_fn: Callable[[int], Motion] | None = None
         self._gyro_rad_s = np.zeros(3)
-        self._accel_m_s2 = np.array([0.0, 0.0, GRAVITY_M_S2])
+        self._accel_m_s2 = np.array([0.0, 0.0, STANDARD_GRAVITY_M_S2])
         self._bias_walk = np.zeros(3)
         self._noise = np.empty((0, 9))
         self._noise_i = 0
@@ -151,7 +152,7 @@ class FakeMPU6050:
     def set_motion(
         self,
         gyro_rad_s: Sequence[float] = (0.0, 0.0, 0.0),
-        accel_m_s2: Sequence[float] = (0.0, 0.0, GRAVITY_M_S2),
+        accel_m_s2: Sequence[float] = (0.0, 0.0, STANDARD_GRAVITY_M_S2),
     ) -> None:
         """The true angular rate (rad/s) and specific force (m/s², gravity included) now."""
         with self._lock:
@@ -439,7 +440,9 @@ class FakeMPU6050:
             + self.true_gyro_bias_dps
             + g_sigma * z[0:3]
         )
-        accel_g = accel / GRAVITY_M_S2 + np.asarray(self.model.accel_bias_g) + a_sigma * z[3:6]
+        accel_g = (
+            accel / STANDARD_GRAVITY_M_S2 + np.asarray(self.model.accel_bias_g) + a_sigma * z[3:6]
+        )
         g_lsb = GYRO_LSB_PER_DPS[(self._regs[GYRO_CONFIG] >> 3) & 3]
         a_lsb = ACCEL_LSB_PER_G[(self._regs[ACCEL_CONFIG] >> 3) & 3]
         acc = [_clip16(v * a_lsb) for v in accel_g]

@@ -70,7 +70,6 @@ HOLD_TOLERANCE_M = 0.05  # at a standing reference the driver stops within this.
 HOLD_TOLERANCE_DEG = 2.0  # ...and this, and moves again beyond twice as much
 KIDNAP_MIN_M, KIDNAP_MAX_M = 2.5, 5.0
 MATCH_AREA = (0.75, 0.75, 6.0, 8.25)  # x0, y0, x1, y1 (m): inside the 6.75 x 9 m grid
-GRAVITY_M_S2 = 9.80665
 T0_NS = 1_000_000_000
 
 

@@ -8,9 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from robotd.config.schema import Config
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.kinematics import field_to_robot
-
-GRAVITY_M_S2 = 9.80665
 
 
 @dataclass
@@ -64,7 +63,7 @@ class Gyro:
         self.calibrated = False
         self.bias_error_rad_s = math.nan
         self.z_sign = z
-        self.accel_rest = (0.0, 0.0, GRAVITY_M_S2)
+        self.accel_rest = (0.0, 0.0, STANDARD_GRAVITY_M_S2)
 
     def poll(self) -> list[tuple[int, float, float, Any]]:
         """New samples as (t_ns, dθ/dt rad/s, θ_f rad, PlanarAccel); empty until calibrated."""

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.sensors.clock import ManualClock
 from robotd.sim.fake_mpu6050 import FakeMPU6050
 
@@ -285,7 +286,7 @@ def test_motion_fn_is_sampled_with_the_dlpf_delay() -> None:
 
     def motion(t_ns: int):
         seen.append(t_ns)
-        return (0.0, 0.0, 0.0), (0.0, 0.0, 9.80665)
+        return (0.0, 0.0, 0.0), (0.0, 0.0, STANDARD_GRAVITY_M_S2)
 
     fake.set_motion_fn(motion)
     t_before = clock.now_ns()

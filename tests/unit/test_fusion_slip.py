@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from robotd.config import load_config
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.fusion import PoseEkf
 from robotd.fusion.slip import RESUME, SKIP, UPDATE, SlipMonitor, SlipParams
 from robotd.sensors.imu.accel import PlanarAccel, chip_specific_force, planar_accel
@@ -98,7 +99,7 @@ def test_driving_into_something_adds_no_unmeasured_part() -> None:
 
 
 def test_planar_accel_names_the_clipped_axes() -> None:
-    g16 = 16 * 9.80665
+    g16 = 16 * STANDARD_GRAVITY_M_S2
     for z in (-1, 1):
         hit = planar_accel((g16, 3.0, 9.8), z, range_g=16.0)
         assert (hit.saturated, hit.rail_x, hit.rail_y) == (True, True, False)
@@ -159,7 +160,7 @@ def test_planar_accel_mounting_and_saturation() -> None:
     assert (up.ax, up.ay, up.saturated) == pytest.approx((1.0, -2.0, False))
     down = planar_accel(chip_specific_force(1.0, -2.0, 1), 1)
     assert (down.ax, down.ay) == pytest.approx((1.0, -2.0))
-    hit = planar_accel((0.0, 4.0 * 9.80665, 9.8), -1)
+    hit = planar_accel((0.0, 4.0 * STANDARD_GRAVITY_M_S2, 9.8), -1)
     assert hit.saturated
     with pytest.raises(ValueError, match="z_sign"):
         planar_accel((0, 0, 9.8), 0)
@@ -178,7 +179,9 @@ def test_imu_source_delivers_the_planar_accel_and_flags_a_hit() -> None:
     finally:
         src.close()
     assert a.accel is not None and b.accel is not None
-    assert a.accel.ax == pytest.approx(0.5 * 9.80665, rel=1e-3) and not a.accel.saturated
+    assert (
+        a.accel.ax == pytest.approx(0.5 * STANDARD_GRAVITY_M_S2, rel=1e-3) and not a.accel.saturated
+    )
     assert b.accel.saturated and b.accel.ay < -30.0
 
 

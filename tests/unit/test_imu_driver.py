@@ -9,6 +9,7 @@ import math
 
 import pytest
 
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.errors import HardwareError
 from robotd.sensors.clock import ManualClock
 from robotd.sensors.imu.mpu6050 import ChipResetError, I2cTransientError, Mpu6050
@@ -90,10 +91,10 @@ def test_accel_full_scale_from_config(g, accel_config, lsb_per_g) -> None:
     drv.configure()
     assert fake.writes_to(0x1C) == [accel_config]
     assert drv.accel_range_g == g
-    fake.set_motion(accel_m_s2=(0.0, 0.0, 9.80665))
+    fake.set_motion(accel_m_s2=(0.0, 0.0, STANDARD_GRAVITY_M_S2))
     clock.advance(0.05)
     # Within the seeded chip's offset and scale error; a wrong scale would be x2 to x8 off.
-    assert drv.poll()[-1].accel_m_s2[2] == pytest.approx(9.80665, abs=0.5)
+    assert drv.poll()[-1].accel_m_s2[2] == pytest.approx(STANDARD_GRAVITY_M_S2, abs=0.5)
     with pytest.raises(ValueError, match="must be one of 2, 4, 8, 16"):
         Mpu6050(fake, clock=clock, accel_range_g=3)
 
@@ -174,7 +175,7 @@ def test_fifo_poll_delivers_evenly_stamped_scaled_samples() -> None:
     assert out[-1].t_ns < clock.now_ns()
     gz = [r.gyro_rad_s[2] for r in out[2:]]
     assert sum(gz) / len(gz) == pytest.approx(1.5, abs=0.01)
-    assert out[-1].accel_m_s2[2] == pytest.approx(9.81, abs=0.5)
+    assert out[-1].accel_m_s2[2] == pytest.approx(STANDARD_GRAVITY_M_S2, abs=0.5)
     assert out[-1].temp_c == pytest.approx(25.0, abs=0.1)
 
 
@@ -182,7 +183,9 @@ def test_timestamps_remove_the_dlpf_delay() -> None:
     clock, fake, drv = make(fake_kw={"gyro_bias_dps": (0, 0, 0), "gyro_noise_dps_rt_hz": 0.0})
     drv.configure()
     t_step = clock.now_ns() + 200_000_000
-    fake.set_motion_fn(lambda t: ((0.0, 0.0, 1.0 if t >= t_step else 0.0), (0.0, 0.0, 9.80665)))
+    fake.set_motion_fn(
+        lambda t: ((0.0, 0.0, 1.0 if t >= t_step else 0.0), (0.0, 0.0, STANDARD_GRAVITY_M_S2))
+    )
     out = []
     for _ in range(80):
         clock.advance(0.005)
@@ -203,7 +206,8 @@ def test_fifo_overflow_is_detected_and_recovered() -> None:
     clock.advance(0.02)
     again = drv.poll()
     assert len(again) in (3, 4, 5)
-    assert all(abs(r.accel_m_s2[2] - 9.81) < 0.5 for r in again)  # aligned frames again
+    # aligned frames again
+    assert all(abs(r.accel_m_s2[2] - STANDARD_GRAVITY_M_S2) < 0.5 for r in again)
 
 
 def test_error_in_fifo_read_resyncs() -> None:
@@ -223,7 +227,7 @@ def test_error_in_fifo_read_resyncs() -> None:
     assert drv.poll() == []  # the first poll after a failure resets the FIFO
     assert drv.stats.fifo_resyncs == 1
     clock.advance(0.02)
-    assert all(abs(r.accel_m_s2[2] - 9.81) < 0.5 for r in drv.poll())
+    assert all(abs(r.accel_m_s2[2] - STANDARD_GRAVITY_M_S2) < 0.5 for r in drv.poll())
 
 
 def test_data_ready_poll_and_missed_samples() -> None:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from robotd.angles import wrap_angle
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.sensors.clock import ManualClock
 from robotd.sensors.imu.heading import HeadingEstimator
 from robotd.sensors.imu.mpu6050 import Mpu6050
@@ -110,7 +111,7 @@ def run_heading(seed: int, *, seconds: float = 60.0, calibrate: bool = True):
 
     def motion(t_ns: int):
         omega, _ = turning_profile(max(0.0, (t_ns - t_start) / 1e9))
-        return (0.0, 0.0, omega), (0.0, 0.0, 9.80665)  # chip z up: CCW is +z
+        return (0.0, 0.0, omega), (0.0, 0.0, STANDARD_GRAVITY_M_S2)  # chip z up: CCW is +z
 
     fake.set_motion_fn(motion)
     errors = []

@@ -11,6 +11,7 @@ import pytest
 
 from robotd.angles import wrap_angle
 from robotd.config.schema import ImuSection
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.sensors import open_imu
 from robotd.sensors.clock import ManualClock
 from robotd.sensors.imu import McuClockMapper, McuImuSource
@@ -93,7 +94,9 @@ def test_relayed_heading_over_20_s_of_turning(z_sign: int) -> None:
         return 1.5 * (1 - math.cos(f * (t_ns - t_start) / 1e9)) / f
 
     # A CCW turn reads -z_sign * ω on the chip's z (z_sign = -1: chip z up).
-    chip.set_motion_fn(lambda t: ((0.0, 0.0, -z_sign * omega(t)), (0.0, 0.0, 9.80665)))
+    chip.set_motion_fn(
+        lambda t: ((0.0, 0.0, -z_sign * omega(t)), (0.0, 0.0, STANDARD_GRAVITY_M_S2))
+    )
     samples = []
     for _ in range(20):  # the consumer drains as it goes (the queue holds 2 s)
         feeder.run(src, 1.0)

@@ -11,6 +11,7 @@ import pytest
 import smbus2
 
 from robotd.config.schema import ImuSection
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.errors import (
     DeviceNotFoundError,
     DevicePermissionError,
@@ -125,7 +126,9 @@ def test_brown_out_reset_is_reconfigured_at_once(caplog: pytest.LogCaptureFixtur
 
 def test_robot_moving_during_calibration_is_reported(caplog: pytest.LogCaptureFixture) -> None:
     clock, fake, src = stepped()
-    fake.set_motion_fn(lambda t: ((0.0, 0.0, 0.5 * math.sin(t / 1e8)), (0.0, 0.0, 9.80665)))
+    fake.set_motion_fn(
+        lambda t: ((0.0, 0.0, 0.5 * math.sin(t / 1e8)), (0.0, 0.0, STANDARD_GRAVITY_M_S2))
+    )
     with caplog.at_level(logging.WARNING):
         run(clock, src, 2.0)
     assert src.calibration is not None and not src.calibration.still

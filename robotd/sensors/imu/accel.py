@@ -18,7 +18,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-STANDARD_GRAVITY_M_S2 = 9.80665
+from robotd.const import STANDARD_GRAVITY_M_S2
+
 SATURATION = 0.98  # this close to the full scale a reading is clipped, not measured
 
 

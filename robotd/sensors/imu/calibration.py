@@ -15,12 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotd.const import STANDARD_GRAVITY_M_S2
+
 # The chip's white noise at DLPF 42 Hz is ~0.04 °/s rms and ~0.003 g: these are ~10x that,
 # well under what a hand or a running motor produces.
 GYRO_STILL_STD_DPS = 0.3
 ACCEL_STILL_STD_G = 0.02
 MAX_WINDOWS = 3
-STANDARD_GRAVITY_M_S2 = 9.80665
 
 
 @dataclass(frozen=True)

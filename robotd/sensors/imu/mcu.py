@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.sensors.clock import MONOTONIC, Clock
 from robotd.sensors.imu import mpu6050_regs as R
-from robotd.sensors.imu.mpu6050 import STANDARD_GRAVITY_M_S2, ImuReading
+from robotd.sensors.imu.mpu6050 import ImuReading
 from robotd.sensors.imu.source import ImuSource
 
 # Crystal tolerance is ~±50 ppm = 50 µs/s; following 200 µs/s covers it with margin and

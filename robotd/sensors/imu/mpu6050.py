@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
+from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.errors import HardwareError
 from robotd.sensors.clock import MONOTONIC, Clock
 from robotd.sensors.devices import error_from_oserror
@@ -42,7 +43,6 @@ I2C_RETRY_WAIT_S = 0.0005
 TRANSIENT_ERRNOS = frozenset(
     {errno.EREMOTEIO, errno.EIO, errno.ETIMEDOUT, errno.EAGAIN, errno.ENXIO}
 )
-STANDARD_GRAVITY_M_S2 = 9.80665
 STALL_PERIODS = 20  # no sample for this many periods: check whether the chip reset itself
 
 T = TypeVar("T")
