@@ -20,6 +20,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from robotd.cache import cache_dir
 from robotd.commands.common import (
     add_config_arguments,
     add_json_argument,
@@ -31,7 +32,10 @@ from robotd.commands.common import (
 from robotd.errors import ConfigError, RobotdError
 from robotd.vision.linemark import ENCODINGS
 
-DEFAULT_CACHE = os.environ.get("ROBOTD_DATA_DIR", "/work/data/robotd-cnn")
+
+def default_cache_dir() -> str:
+    """``--cache-dir``'s default: $ROBOTD_DATA_DIR, else the XDG cache's ``cnn`` folder."""
+    return os.environ.get("ROBOTD_DATA_DIR") or str(cache_dir("cnn"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("data")
     g.add_argument("--data-seed", type=int, default=1, help="names the training set exactly")
     g.add_argument("--frames", type=int, default=30000, help="frames to render (90/10 split)")
-    g.add_argument("--cache-dir", default=DEFAULT_CACHE, help="where rendered chunks live")
+    g.add_argument(
+        "--cache-dir",
+        default=default_cache_dir(),
+        help="where rendered chunks live (default: $ROBOTD_DATA_DIR, else "
+        "$XDG_CACHE_HOME/robotd/cnn or ~/.cache/robotd/cnn)",
+    )
     g.add_argument("--workers", type=int, default=2, help="rendering processes")
     g.add_argument(
         "--contact-p",
