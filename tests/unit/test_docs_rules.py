@@ -1,0 +1,92 @@
+"""The project's docs say what is true now, stand alone, and name only files that exist.
+
+Checked here for the docs listed in DOCS: no diary ("session 3", "issue 7"), no files
+from outside the repository (design notes, the source documents' file names), no path
+of one machine, every repository path they mention exists, and the README's table of
+where things are names every package and top-level directory.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = (
+    "README.md",
+    "CHANGELOG.md",
+    "docs/ARCHITECTURE.md",
+    "docs/STATUS.md",
+    "docs/FUSION.md",
+    "docs/DIFFERENCES.md",
+    "docs/SIMULATOR.md",
+    "docs/MARKERS.md",
+    "docs/MONITOR.md",
+    "docs/LIBRARIES.md",
+    "models/README.md",
+    "systemd/INSTALL.md",
+    "firmware_iface/PROTOCOL.md",
+)
+FORBIDDEN = {
+    r"\bsessions? \d": "a session number (history belongs in git and CHANGELOG.md)",
+    r"\bissues? \d|\(issue\b": "an issue number",
+    r"\bturns? \d": "a turn number",
+    r"\bDESIGN\.md|\bSTYLE\.md": "a design note that is not in the repository",
+    r"\bseeds/|\b00[01]_[0-9a-f]": "a source document's file name (cite its title and section)",
+    r"/work/|/root/|/home/\w|/tmp/pytest-of": "a path of one machine",
+}
+# A repository path as the docs write it: robotd/fusion/ekf.py, docs/img/omni_*.png, ...
+TOP = "robotd|docs|tests|scripts|firmware_iface|models|systemd|benchmarks|notes"
+PATH = re.compile(rf"(?<![\w/.~-])((?:{TOP})/[\w./*-]*[\w*/])")
+
+
+def _text(name: str) -> str:
+    return (ROOT / name).read_text()
+
+
+@pytest.mark.parametrize("name", DOCS)
+def test_no_diary_no_outside_files_no_machine_paths(name: str) -> None:
+    text = _text(name)
+    bad = []
+    for pattern, why in FORBIDDEN.items():
+        for m in re.finditer(pattern, text, re.I):
+            line = text.count("\n", 0, m.start()) + 1
+            bad.append(f"{name}:{line}: {m.group(0)!r}: {why}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("name", DOCS)
+def test_every_repository_path_named_exists(name: str) -> None:
+    missing = []
+    for m in PATH.finditer(_text(name)):
+        ref = m.group(1).rstrip(".").split("::")[0]
+        if not any(ROOT.glob(ref.rstrip("/"))):
+            missing.append(ref)
+    assert not missing, f"{name} names paths that do not exist: {sorted(set(missing))}"
+
+
+def test_the_readme_table_names_every_package_and_top_level_directory() -> None:
+    readme = _text("README.md")
+    table = readme.split("## Where things are", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"^\| `([^`]+)`", table, re.M)) | set(
+        re.findall(r"^\| `[^`]+`, `([^`]+)`", table, re.M)
+    )
+    packages = {f"robotd/{p.parent.name}/" for p in ROOT.glob("robotd/*/__init__.py")} | {
+        "robotd/cli.py",
+        "robotd/field.py",
+        "robotd/kinematics.py",
+    }
+    ignored = {"build", "dist", "data", "runs", "tmp"}
+    tops = {
+        f"{p.name}/"
+        for p in ROOT.iterdir()
+        if p.is_dir()
+        and p.name not in ignored
+        and not p.name.endswith(".egg-info")
+        and (not p.name.startswith(".") or p.name == ".ci")
+        and p.name != "robotd"
+    }
+    missing = sorted((packages | tops) - named)
+    assert not missing, f"README.md's 'Where things are' does not name {missing}"
