@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
+import robotd.fusion.model as m
 from robotd.angles import wrap_angle
 from robotd.config.schema import Config
 from robotd.field import field_preset
-from robotd.fusion import model as m
 from robotd.fusion.engine import (
     ACCEL_STALE_NS,
     GYRO_STALE_NS,

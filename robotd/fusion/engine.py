@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+import robotd.fusion.model as m
 from robotd.angles import wrap_angle
 from robotd.config.schema import FusionSection
 from robotd.field import Grid
-from robotd.fusion import model as m
 from robotd.fusion.accel_zero import AccelZero
 from robotd.fusion.history import Event, History, Snapshot
 from robotd.fusion.kidnap import KidnapDetector

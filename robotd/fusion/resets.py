@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from robotd.fusion import model as m
+import robotd.fusion.model as m
 from robotd.fusion.engine import EkfEngine
 from robotd.fusion.history import Event
 

@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 
+import robotd.fusion.model as m
 from robotd.angles import wrap_angle
-from robotd.fusion import model as m
 from robotd.fusion.history import Event
 from robotd.fusion.resets import PoseResets
 from robotd.fusion.types import FloatArray

@@ -24,6 +24,7 @@ from robotd.config import Config
 from robotd.training.data import FrameSet, render_frames
 from robotd.training.evaluate import score
 from robotd.training.export import predict
+from robotd.training.pipeline import train_and_export
 from robotd.training.train import TrainSettings
 from robotd.vision.cnn import CnnLocalizer
 
@@ -70,8 +71,6 @@ def run_ablation(
     log: Any = print,
 ) -> dict[str, Any]:
     """Train every variant on ``data`` with ``base``'s budget, score on a held-out set."""
-    from robotd.commands.train import train_and_export
-
     root = Path(args.work_dir or Path(args.cache_dir) / "runs" / "ablation")
     log(f"held-out set: {args.eval_frames} frames, seed {args.eval_seed}")
     held = render_frames(cfg, args.eval_frames, args.eval_seed, out_px=(base.input_px,))

@@ -24,7 +24,16 @@ NEVER = (
     (("robotd/fusion/", "robotd/vision/"), ("robotd.sim",)),
     (("robotd/markers/",), ("robotd.sim.equirect", "robotd.sim.omni")),
     (("robotd/monitor/",), ("robotd.daemon",)),
-    (("robotd/field.py", "robotd/kinematics.py"), ("robotd",)),
+    (
+        (
+            "robotd/field.py",
+            "robotd/kinematics.py",
+            "robotd/const.py",
+            "robotd/angles.py",
+            "robotd/cache.py",
+        ),
+        ("robotd",),
+    ),
     (("robotd/sim/",), ("robotd.fusion", "robotd.control", "robotd.vision")),
     (("robotd/sensors/",), ("robotd.sim",)),
     (("robotd/training/", "robotd/bench/"), ("robotd.commands",)),
@@ -40,7 +49,6 @@ KNOWN = {
     ("robotd/sim/omni.py", "robotd.vision.mirror"),
     ("robotd/markers/evaluate.py", "robotd.sim.equirect"),
     ("robotd/sensors/__init__.py", "robotd.sim.fake_mpu6050"),
-    ("robotd/training/ablation.py", "robotd.commands.train"),
     ("robotd/bench/daemon.py", "robotd.commands.common"),
     ("robotd/bench/flood.py", "robotd.commands.common"),
     ("firmware_iface/errors.py", "robotd.errors"),
@@ -97,7 +105,7 @@ def test_the_page_names_each_known_import_with_its_file():
     for path, module in sorted(KNOWN & _violations()):
         assert f"`{path}`" in KNOWN_SECTION, f"ARCHITECTURE.md does not name {path}"
         # the module or its package, as the page writes it (`robotd.fusion`, `robotd.errors`,
-        # `robotd.commands.train.train_and_export`)
+        # `robotd.commands.common`)
         names = {module, module.rsplit(".", 1)[0]}
         assert any(f"`{n}" in KNOWN_SECTION for n in names), (
             f"ARCHITECTURE.md names {path} but not what it imports ({module})"

@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import robotd.sensors.imu.mpu6050_regs as R
 from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.sensors.clock import MONOTONIC, Clock
-from robotd.sensors.imu import mpu6050_regs as R
 from robotd.sensors.imu.mpu6050 import ImuReading
 from robotd.sensors.imu.source import ImuSource
 

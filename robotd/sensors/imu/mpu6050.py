@@ -26,11 +26,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
+import robotd.sensors.imu.mpu6050_regs as R
 from robotd.const import STANDARD_GRAVITY_M_S2
 from robotd.errors import HardwareError
 from robotd.sensors.clock import MONOTONIC, Clock
 from robotd.sensors.devices import error_from_oserror
-from robotd.sensors.imu import mpu6050_regs as R
 from robotd.sensors.imu.sampleclock import SampleClockTracker
 
 log = logging.getLogger(__name__)
