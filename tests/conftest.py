@@ -4,9 +4,10 @@
 - Any asyncio test whose event loop is blocked for longer than BLOCKING_LIMIT_S fails:
   pyproject sets ``asyncio_debug = true``, so asyncio times every callback, and we turn
   its "slow callback" report into a failure — unless the whole process was stalled at
-  the time: a probe thread that sleeps 10 ms at a time and notes each wake-up that came
-  far too late (the VM or the scheduler held every thread, not a blocking call on the
-  loop; a blocking call that releases the GIL — sleep, I/O — leaves the probe on time).
+  the time: a probe thread (tests/host_stalls.py) that sleeps 10 ms at a time and notes
+  each wake-up that came far too late (the VM or the scheduler held every thread, not a
+  blocking call on the loop; a blocking call that releases the GIL — sleep, I/O — leaves
+  the probe on time).
 """
 
 from __future__ import annotations
@@ -17,15 +18,12 @@ import logging
 import re
 import threading
 import time
-from collections import deque
 from collections.abc import Iterator
 
 import pytest
 
-# asyncio's default is 0.1 s. The guard is for blocking calls (sleep, sync I/O, inference
-# on the loop), which take far longer; on a shared 2-core machine the scheduler alone can
-# hold a callback 0.1-0.2 s of wall time, so the limit sits above that noise.
-BLOCKING_LIMIT_S = 0.25
+from tests.host_stalls import BLOCKING_LIMIT_S, HostStalls
+
 THREAD_EXIT_GRACE_S = 2.0  # threads get this long to finish after a test before it fails
 
 
@@ -42,31 +40,8 @@ asyncio.base_events.BaseEventLoop.set_debug = _set_debug_with_limit  # type: ign
 
 
 STALL_PROBE_PERIOD_S = 0.01
-_stalls: deque[tuple[float, float]] = deque(maxlen=256)  # (monotonic end, length s)
-
-
-def _probe_stalls() -> None:
-    while True:
-        t0 = time.monotonic()
-        time.sleep(STALL_PROBE_PERIOD_S)
-        t1 = time.monotonic()
-        if t1 - t0 > 0.1:
-            _stalls.append((t1, t1 - t0))
-
-
-threading.Thread(target=_probe_stalls, name="test-stall-probe", daemon=True).start()
-
-
-def _process_stalled(end: float, took_s: float) -> bool:
-    """True when the probe thread, too, was held for most of a callback of ``took_s``
-    seconds that ended at monotonic ``end``."""
-    start = end - took_s - 0.05
-    held = sum(
-        min(t, end + 0.05) - max(t - length, start)
-        for t, length in list(_stalls)
-        if t > start and t - length < end + 0.05
-    )
-    return held >= 0.6 * took_s
+PROCESS_STALLS = HostStalls(sample_s=STALL_PROBE_PERIOD_S, keep=256)
+PROCESS_STALLS.start_thread("test-stall-probe")
 
 
 class _SlowCallbackCatcher(logging.Handler):
@@ -83,7 +58,7 @@ class _SlowCallbackCatcher(logging.Handler):
         # The probe's wake-up may come just after the report: give it a moment.
         end = time.monotonic()
         time.sleep(2 * STALL_PROBE_PERIOD_S)
-        if _process_stalled(end, float(took.group(1))):
+        if PROCESS_STALLS.covered(end, float(took.group(1))):
             self.stalls.append(message)
         else:
             self.reports.append(message)

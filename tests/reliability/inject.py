@@ -22,7 +22,8 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
-from tests.reliability.rig import DaemonRig, HostStalls, until
+from tests.host_stalls import HOST_STALL_S
+from tests.reliability.rig import DaemonRig, until
 from tests.reliability.rows import EXPECTED
 
 SAMPLE_S = 0.02
@@ -234,6 +235,6 @@ async def measure_row(
         obs.attempts = attempt
         obs.host_stall_s = rig.host.longest_s(t0)
         got = cells(obs)
-        if got == want or obs.host_stall_s < HostStalls.STALL_S:
+        if got == want or obs.host_stall_s < HOST_STALL_S:
             return obs, got
     return obs, got

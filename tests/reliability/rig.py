@@ -19,7 +19,6 @@ import itertools
 import json
 import math
 import socket
-import threading
 import time
 from collections import deque
 from collections.abc import AsyncIterator, Callable
@@ -38,6 +37,7 @@ from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.service import Daemon
 from robotd.daemon.simrobot import SimRobot
 from robotd.net.commands import request
+from tests.host_stalls import BLOCKING_LIMIT_S, HostStalls
 from tests.waiting import wait_for_condition, within
 
 START_S = 30.0  # start-up on a loaded 2-core machine: model load, renderer, gyro calibration
@@ -46,7 +46,6 @@ MOVING_RAD_S = 1.0  # a wheel turning faster than this: the robot is being drive
 STOPPED_RAD_S = 0.05  # every wheel slower than this: the motors are stopped
 SPIN_RAD_S = 0.6  # the commanded turn in place (keeps the robot on the field forever)
 WATCHDOG_USEC = 1_000_000
-SLOW_CALLBACK_S = 0.25  # pings every 0.5 s: fine-grained enough to see a stall
 
 
 def rig_config(model: Path | None, *extra: str) -> Config:
@@ -102,51 +101,6 @@ class FreezableSimRobot(SimRobot):
         return image
 
 
-def run_delay_s(tid: int) -> float:
-    """Seconds thread ``tid`` of this process has spent runnable but waiting for a CPU."""
-    try:
-        with open(f"/proc/self/task/{tid}/schedstat") as f:
-            return int(f.read().split()[1]) / 1e9
-    except (OSError, ValueError, IndexError):
-        return 0.0
-
-
-@dataclass
-class HostStalls:
-    """Stalls of the event loop that the *host* caused (the loop thread waited for a CPU).
-
-    Sampled every SAMPLE_S by a task on the loop: a gap longer than STALL_S during which
-    the loop thread spent most of the time on the run queue is the machine being
-    oversubscribed, not the daemon blocking its loop. Such a stall starves every timer the
-    daemon has (the control loop, the watchdog pings), so a watchdog miss inside one is
-    the watchdog doing its job; a miss without one is a daemon bug.
-    """
-
-    SAMPLE_S = 0.02
-    STALL_S = 0.15
-    stalls: list[tuple[float, float, float]] = field(default_factory=list)  # (t, gap, waited)
-    # Gaps the host did not explain, for the failure messages: (t, gap, waited, process
-    # CPU s meanwhile: ~gap when a thread of ours held the GIL, e.g. a full GC pass).
-    unexplained: list[tuple[float, float, float, float]] = field(default_factory=list)
-
-    async def run(self) -> None:
-        tid = threading.get_native_id()
-        last_t, last_wait, last_cpu = time.monotonic(), run_delay_s(tid), time.process_time()
-        while True:
-            await asyncio.sleep(self.SAMPLE_S)
-            t, wait, cpu = time.monotonic(), run_delay_s(tid), time.process_time()
-            gap, waited = t - last_t, wait - last_wait
-            if gap > self.STALL_S and waited > 0.5 * (gap - self.SAMPLE_S):
-                self.stalls.append((t, gap, waited))
-            elif gap > self.STALL_S:
-                self.unexplained.append((t, gap, waited, cpu - last_cpu))
-            last_t, last_wait, last_cpu = t, wait, cpu
-
-    def longest_s(self, since: float = 0.0) -> float:
-        """The longest host stall after ``since`` (monotonic s), 0 if none."""
-        return max((g for t, g, _w in self.stalls if t >= since), default=0.0)
-
-
 @dataclass
 class DaemonRig:
     daemon: Daemon
@@ -157,6 +111,9 @@ class DaemonRig:
     pose_seqs: deque[int] = field(default_factory=lambda: deque(maxlen=100_000))  # as received
     notes: list[tuple[float, str]] = field(default_factory=list)
     task: asyncio.Task[None] | None = None
+    # Stalls of the event loop that the host caused (the loop thread waited for a CPU):
+    # they starve every timer the daemon has (the control loop, the watchdog pings), so a
+    # watchdog miss inside one is the watchdog doing its job; a miss without one is a bug.
     host: HostStalls = field(default_factory=HostStalls)
 
     def daemon_task_done(self) -> bool:
@@ -284,7 +241,7 @@ async def running_daemon(
     # These tests run the whole daemon for many seconds on a shared 2-core machine, where
     # the OS alone can hold any callback off for 0.1 s; a block longer than this still
     # fails the test (tests/conftest.py turns asyncio's slow-callback report into a failure).
-    loop.slow_callback_duration = max(loop.slow_callback_duration, SLOW_CALLBACK_S)
+    loop.slow_callback_duration = max(loop.slow_callback_duration, BLOCKING_LIMIT_S)
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(tmp_path / "notify"))
     notify.setblocking(False)

@@ -15,9 +15,10 @@ from urllib.parse import urlsplit
 import pytest
 import zmq
 
+from tests.host_stalls import HOST_STALL_S
 from tests.reliability.inject import Observed, baseline, measure_fault
 from tests.reliability.observe import observed
-from tests.reliability.rig import DaemonRig, HostStalls, running_daemon, until
+from tests.reliability.rig import DaemonRig, running_daemon, until
 from tests.reliability.rows import EXPECTED, NA, RUNS, record
 
 SLOW_S = 3.0
@@ -66,7 +67,7 @@ async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> 
             as_table = all(
                 _net_cells(out[r]) == (EXPECTED[r].health, EXPECTED[r].motors) for r in NET_ROWS
             )
-            if as_table or stall_s < HostStalls.STALL_S:
+            if as_table or stall_s < HOST_STALL_S:
                 return out
         return out
 

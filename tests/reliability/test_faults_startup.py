@@ -18,8 +18,9 @@ from pathlib import Path
 
 import pytest
 
+from tests.host_stalls import HOST_STALL_S
 from tests.reliability.inject import SAMPLE_S
-from tests.reliability.rig import MOVING_RAD_S, HostStalls, running_daemon, until
+from tests.reliability.rig import MOVING_RAD_S, running_daemon, until
 from tests.reliability.rows import NA, REFUSES, RUNS, record
 
 REPO = Path(__file__).resolve().parents[2]
@@ -155,7 +156,7 @@ async def test_sim_without_its_model_runs_on(tmp_path: Path) -> None:
                 samples += 1
                 moving += rig.wheels() > MOVING_RAD_S
                 await asyncio.sleep(SAMPLE_S)
-            if moving >= 0.8 * samples or rig.host.longest_s(t_start) < HostStalls.STALL_S:
+            if moving >= 0.8 * samples or rig.host.longest_s(t_start) < HOST_STALL_S:
                 break
         others = {k: v["state"] for k, v in rig.health()["components"].items() if k != "vision"}
         sigma = math.sqrt(max(rig.daemon.ekf.estimate().cov3[0][0], 0.0))

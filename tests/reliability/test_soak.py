@@ -33,7 +33,6 @@ MATCH_S = float(os.environ.get("ROBOTD_SOAK_MATCH_S", "180"))
 DAEMON_S = float(os.environ.get("ROBOTD_SOAK_DAEMON_S", "30"))
 RSS_BOUND_MB = 10.0  # growth after warm-up; a 60 B leak per control tick is 11 MB in 30 min
 DAEMON_RSS_BOUND_MB = 25.0  # the test process: pytest, the daemon, the simulated robot
-MCU_TRIP_STALL_S = 0.15  # a loop stall this long can starve the 200 ms MCU watchdog
 GOALS = ((2.0, 3.0), (4.5, 3.0), (4.5, 6.0), (2.0, 6.0))
 
 
@@ -135,7 +134,8 @@ async def test_soak_daemon_realtime(tmp_path: Path, cnn_model: Path) -> None:
     assert end_tasks <= base_tasks + 1, (base_tasks, end_tasks)
     # The MCU watchdog (200 ms) may trip only while the host kept the daemon off the CPU
     # (the trip is then the watchdog doing its job); never while the daemon could run.
-    explained = sum(1 for g, _w in host_stalls if g >= MCU_TRIP_STALL_S)
+    # Every host stall is HOST_STALL_S or longer, long enough to starve it.
+    explained = len(host_stalls)
     assert mcu_trips <= explained, (
         f"the MCU watchdog tripped {mcu_trips} times with {explained} host stalls to explain it"
     )

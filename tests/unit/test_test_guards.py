@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-CONFTEST = Path(__file__).resolve().parents[1] / "conftest.py"
+import pytest
+
+from tests.host_stalls import HOST_STALL_S, HostStalls
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFTEST = ROOT / "tests" / "conftest.py"
 
 INNER = """
 import asyncio, threading, time
@@ -43,6 +49,7 @@ def test_guards_fail_blocking_and_leaking_tests(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
         cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},  # the copy imports tests.host_stalls
         check=False,
         timeout=60,
     )
@@ -54,21 +61,27 @@ def test_guards_fail_blocking_and_leaking_tests(tmp_path: Path) -> None:
 
 
 def test_a_whole_process_stall_is_told_apart_from_a_blocked_loop() -> None:
-    from tests import conftest
+    # A 0.3 s callback that ended at t = 100 s: the probe held 0.28 s of it -> a stall,
+    # whether the probe waited for a CPU (the host) or not (a paused VM).
+    for waited in (0.27, 0.0):
+        probe = HostStalls(sample_s=0.01)
+        probe.note(99.99, 0.28, waited, 0.0)
+        assert probe.covered(100.0, 0.3)
+    # The probe on time (its only late wake-up long before): the loop itself blocked.
+    probe = HostStalls(sample_s=0.01)
+    probe.note(50.0, 0.3, 0.3, 0.0)
+    assert not probe.covered(100.0, 0.3)
+    # A short probe delay inside a long callback is not enough.
+    probe.note(99.9, 0.16, 0.16, 0.0)
+    assert not probe.covered(100.0, 0.5)
 
-    saved = list(conftest._stalls)
-    conftest._stalls.clear()
-    try:
-        # A 0.3 s callback that ended at t = 100 s: the probe held 0.28 s of it -> a stall.
-        conftest._stalls.append((99.99, 0.28))
-        assert conftest._process_stalled(100.0, 0.3)
-        # The probe on time (its only late wake-up long before): the loop itself blocked.
-        conftest._stalls.clear()
-        conftest._stalls.append((50.0, 0.3))
-        assert not conftest._process_stalled(100.0, 0.3)
-        # A short probe delay inside a long callback is not enough.
-        conftest._stalls.append((99.9, 0.12))
-        assert not conftest._process_stalled(100.0, 0.5)
-    finally:
-        conftest._stalls.clear()
-        conftest._stalls.extend(saved)
+
+def test_host_stalls_are_the_late_wake_ups_spent_waiting_for_a_cpu() -> None:
+    probe = HostStalls(sample_s=0.02)
+    probe.note(10.0, HOST_STALL_S, HOST_STALL_S, 0.0)  # not late enough: nothing
+    probe.note(20.0, 0.4, 0.35, 0.01)  # on the run queue most of the time: the host
+    probe.note(30.0, 0.5, 0.01, 0.48)  # running (a GIL holder of ours): unexplained
+    assert list(probe.stalls) == [(20.0, 0.4, 0.35)]
+    assert list(probe.unexplained) == [(30.0, 0.5, 0.01, 0.48)]
+    assert probe.longest_s() == 0.4 and probe.longest_s(since=25.0) == 0.0
+    assert probe.held_s(29.6, 30.0) == pytest.approx(0.4)  # both kinds count as held
