@@ -80,7 +80,12 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where} = {value!r}: expected a number")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise ConfigError(
+                f"{where} = an integer of {len(str(abs(value)))} digits: too large for a number"
+            ) from None
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} = {value!r}: expected an integer")
@@ -140,17 +145,36 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
     return Config(**kwargs)
 
 
-def parse_toml(data: bytes | str, source: str = "<config>") -> dict[str, Any]:
-    """Parse TOML text (UTF-8 bytes or str); ConfigError naming ``source`` if it is not TOML.
+def parse_toml(
+    data: bytes | str, source: str = "<config>", *, what: str = "config file"
+) -> dict[str, Any]:
+    """Parse TOML text (UTF-8 bytes or str); ConfigError "``what`` ``source`` is not ..." if
+    it is not TOML.
 
     Refused with the reason: bytes that are not UTF-8, TOML syntax errors (line and column),
-    and arrays or inline tables nested too deeply for the parser (its recursion limit).
+    integers longer than the interpreter converts (4300 digits), and arrays or inline tables
+    nested too deeply for the parser (its recursion limit).
     """
-    text = data.decode() if isinstance(data, bytes | bytearray) else data
+    if isinstance(data, bytes | bytearray):
+        try:
+            text = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise ConfigError(
+                f"{what} {source} is not UTF-8 text (byte 0x{err.object[err.start]:02x} "
+                f"at offset {err.start})"
+            ) from None
+    else:
+        text = data
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"config file {source} is not valid TOML: {err}") from None
+    except ValueError as err:  # TOMLDecodeError, and int()'s digit limit that tomllib lets out
+        reason = str(err).split("; use sys.set_int_max_str_digits")[0]
+        raise ConfigError(f"{what} {source} is not valid TOML: {reason}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(
+            f"{what} {source} is not TOML this parser reads: arrays or inline tables "
+            "nested too deeply"
+        ) from None
 
 
 def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:

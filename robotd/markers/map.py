@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from robotd.config.loader import parse_toml
 from robotd.errors import ConfigError
 from robotd.markers.geometry import FloatArray
 
@@ -121,19 +121,37 @@ def _unknown_keys(where: str, table: Mapping[str, Any], allowed: set[str]) -> No
             raise ConfigError(f"{where}: unknown key {key!r}{hint}")
 
 
+def _finite_number(value: Any) -> bool:
+    """A finite int or float (not a bool); an int too large for a float is not finite."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # a TOML integer of hundreds of digits
+        return False
+
+
 def _vector(where: str, value: Any) -> FloatArray:
-    ok = isinstance(value, list) and len(value) == 3
-    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    if not ok or not all(math.isfinite(float(v)) for v in value):
-        raise ConfigError(f"{where} = {value!r}: expected three finite numbers [x, y, z]")
+    if not (isinstance(value, list) and len(value) == 3 and all(map(_finite_number, value))):
+        raise ConfigError(f"{where} = {value!r:.200}: expected three finite numbers [x, y, z]")
     return np.array([float(v) for v in value])
 
 
+def _direction(where: str, vec: FloatArray, raw: Any) -> FloatArray:
+    """``vec`` scaled to unit length; scaled by its largest component first, so that neither
+    huge components (1e308: the norm overflows) nor tiny ones (the norm underflows) break it."""
+    scale = float(np.max(np.abs(vec)))
+    if scale == 0.0:
+        raise ConfigError(f"{where} = {raw!r}: must not be zero")
+    unit = vec / scale
+    return np.asarray(unit / np.linalg.norm(unit))
+
+
 def _number(where: str, value: Any, lo: float, hi: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{where} = {value!r}: expected a number")
+    if not _finite_number(value):
+        raise ConfigError(f"{where} = {value!r:.200}: expected a finite number")
     if not lo < value <= hi:
-        raise ConfigError(f"{where} = {value!r}: must be > {lo} and <= {hi} (metres)")
+        raise ConfigError(f"{where} = {value!r:.200}: must be > {lo} and <= {hi} (metres)")
     return float(value)
 
 
@@ -164,14 +182,11 @@ def _marker(where: str, table: Any, n_codes: int, dictionary: str) -> Marker:
         )
     where = f"{where} (id {mid})"
     center = _vector(f"{where}.center_m", table["center_m"])
-    normal = _vector(f"{where}.normal", table["normal"])
-    if np.linalg.norm(normal) < 1e-9:
-        raise ConfigError(f"{where}.normal = {table['normal']!r}: must not be zero")
-    normal = normal / np.linalg.norm(normal)
-    up = _vector(f"{where}.up", table.get("up", [0.0, 0.0, 1.0]))
-    if np.linalg.norm(up) < 1e-9:
-        raise ConfigError(f"{where}.up = {table.get('up')!r}: must not be zero")
-    up = up / np.linalg.norm(up)
+    normal = _direction(
+        f"{where}.normal", _vector(f"{where}.normal", table["normal"]), table["normal"]
+    )
+    raw_up = table.get("up", [0.0, 0.0, 1.0])
+    up = _direction(f"{where}.up", _vector(f"{where}.up", raw_up), raw_up)
     angle = math.degrees(math.acos(min(1.0, abs(float(up @ normal)))))
     if angle < MIN_UP_NORMAL_ANGLE_DEG:
         raise ConfigError(
@@ -245,12 +260,7 @@ def default_map_path() -> Path:
 
 def marker_map_from_toml(data: bytes | str, source: str = "<map>") -> MarkerMap:
     """Parse and validate a marker map's TOML text (UTF-8 bytes or str). Raises ConfigError."""
-    text = data.decode() if isinstance(data, bytes | bytearray) else data
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"marker map {source}: not valid TOML: {err}") from err
-    return parse_marker_map(doc, source)
+    return parse_marker_map(parse_toml(data, source, what="marker map"), source)
 
 
 def load_marker_map(path: str | Path | None = None) -> MarkerMap:

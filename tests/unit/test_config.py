@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from robotd.config import Config, dump_toml, load_config
-from robotd.config.loader import config_from_dict
+from robotd.config.loader import config_from_dict, config_from_toml
 from robotd.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -91,3 +91,57 @@ def test_cli_misspelt_key_fails_with_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 78
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "unknown key [camera] fsp" in lines[0]
+
+
+# Inputs of the fuzz target "config" (tests/fuzz) that escaped as another exception type
+# (the test id names it) before.
+@pytest.mark.parametrize(
+    ("data", "fragment"),
+    [
+        pytest.param(
+            b'[robot]\nname = "\xff"\n',
+            "not UTF-8 text (byte 0xff at offset 16)",
+            id="UnicodeDecodeError",
+        ),
+        pytest.param(
+            b"[drive]\nalpha_deg = " + b"[" * 600 + b"]" * 600,
+            "nested too deeply",
+            id="RecursionError-array",
+        ),
+        pytest.param(
+            b"a = " + b"{b = " * 400 + b"1" + b"}" * 400,
+            "nested too deeply",
+            id="RecursionError-inline-table",
+        ),
+        pytest.param(
+            b"[imu]\nrate_hz = " + b"9" * 400,
+            "integer of 400 digits: too large",
+            id="OverflowError",
+        ),
+        pytest.param(
+            b"[imu]\nrate_hz = " + b"9" * 4400,
+            "not valid TOML: Exceeds the limit",
+            id="ValueError-digits",
+        ),
+    ],
+)
+def test_undecodable_config_files_are_config_errors(
+    tmp_path: Path, data: bytes, fragment: str
+) -> None:
+    f = tmp_path / "c.toml"
+    f.write_bytes(data)
+    with pytest.raises(ConfigError) as info:
+        load_config(f, env={})
+    # parse errors name the file, value errors the key (as every config error does)
+    assert fragment in str(info.value)
+    assert str(f) in str(info.value) or "[imu] rate_hz = " in str(info.value)
+    assert "\n" not in str(info.value) and "set_int_max_str_digits" not in str(info.value)
+
+
+def test_config_from_toml_is_what_a_file_gives(tmp_path: Path) -> None:
+    text = "[imu]\nrate_hz = 300\n[robot]\nname = 'text'\n"
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    assert config_from_toml(text.encode()) == load_config(f, env={})
+    with pytest.raises(ConfigError, match="config file <config> is not valid TOML"):
+        config_from_toml(b"[imu\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Any
 
@@ -94,3 +95,47 @@ def test_marker_without_room_is_fine_and_up_is_made_in_plane() -> None:
     marker = parse_marker_map(data).get(3)
     assert marker is not None
     assert abs(float(marker.up @ marker.normal)) < 1e-12
+
+
+# Inputs of the fuzz target "marker_map" (tests/fuzz) that escaped as another exception
+# type (the test id names it) before.
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        pytest.param(b'format = 1\nname = "\xff"\n', "not UTF-8 text", id="UnicodeDecodeError"),
+        pytest.param(
+            b"format = 1\nmarkers = " + b"[" * 600 + b"]" * 600,
+            "nested too deeply",
+            id="RecursionError",
+        ),
+        pytest.param(b"format = " + b"1" * 4400, "not valid TOML", id="ValueError-digits"),
+    ],
+)
+def test_undecodable_map_files_are_config_errors(tmp_path: Path, text: bytes, match: str) -> None:
+    f = tmp_path / "map.toml"
+    f.write_bytes(text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_marker_map(f)
+    assert str(f) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        pytest.param({"m0_center_m": [10**400, 0, 4]}, id="OverflowError-vector"),
+        pytest.param({"m0_size_m": 10**400}, id="OverflowError-number"),
+        pytest.param({"m0_center_m": [math.nan, 0.0, math.inf]}, id="nan"),
+    ],
+)
+def test_huge_integers_and_nan_are_refused_by_name(changes: dict[str, Any]) -> None:
+    with pytest.raises(ConfigError, match="finite number"):
+        parse_marker_map(_with(**changes), "room.toml")
+
+
+def test_normals_of_huge_or_tiny_components_are_unit_vectors() -> None:
+    # 1e308 overflowed the norm: the marker got a zero normal, silently.
+    for normal in ([1e308, 1e308, 0.0], [1e-200, 1e-200, 0.0]):
+        marker = parse_marker_map(_with(m0_normal=normal)).get(3)
+        assert marker is not None
+        assert np.allclose(marker.normal, [2**-0.5, 2**-0.5, 0.0])
+        assert abs(float(marker.up @ marker.normal)) < 1e-12
