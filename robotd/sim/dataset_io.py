@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from robotd import untrusted_json
 from robotd.config import Config, dump_toml
 from robotd.errors import ConfigError, RobotdError
 from robotd.sim.dataset import PLAN_VERSION, FramePlan, plan_frames, render_plan, scene_for
@@ -111,23 +114,98 @@ def write_labels(out: Path, plans: Iterable[FramePlan], cfg: Config, ext: str) -
 
 
 def read_labels(out: str | os.PathLike[str]) -> list[dict[str, str]]:
-    """The rows of a dataset's labels.csv as dicts (all values strings)."""
-    with open(Path(out) / CSV_NAME, newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
+    """The rows of a dataset's (or recording's) labels.csv as dicts (all values strings).
+
+    Raises ConfigError naming the file (and the line) when it is not UTF-8 CSV whose header
+    has every column of CSV_FIELDS, once each, and whose rows have as many fields as the
+    header; OSError when it cannot be read.
+    """
+    path = Path(out) / CSV_NAME
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return parse_labels(data, str(path))
+
+
+def parse_labels(data: bytes, source: str = CSV_NAME) -> list[dict[str, str]]:
+    """:func:`read_labels` on the bytes of a labels.csv; ``source`` names it in errors."""
+    return list(iter_labels(data, source))
+
+
+def iter_labels(
+    data: bytes, source: str = CSV_NAME, *, columns: Sequence[str] = CSV_FIELDS, exact: bool = False
+) -> Iterator[dict[str, str]]:
+    """The rows of a labels.csv's bytes one by one, checked as :func:`read_labels` says.
+
+    The header must have every one of ``columns``; with ``exact``, those and no others, in
+    that order (for a file the recorder appends rows to). ConfigError names ``source``.
+    """
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"{source} is not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset "
+            f"{err.start}); it is not a labels file this robotd wrote"
+        ) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader, None)
+        if header is None:
+            raise ConfigError(f"{source} is empty; a labels file starts with its header row")
+        if exact and header != list(columns):
+            raise ConfigError(
+                f"{source}: the header is {', '.join(header)[:200]}; expected exactly "
+                f"{', '.join(columns)}"
+            )
+        missing = [f for f in columns if f not in header]
+        if missing:
+            raise ConfigError(
+                f"{source}: the header lacks column(s) {', '.join(missing)}; "
+                f"got {', '.join(header)[:200]}"
+            )
+        twice = sorted(f for f, n in Counter(header).items() if n > 1)
+        if twice:
+            raise ConfigError(f"{source}: column(s) {', '.join(twice)[:200]} appear twice")
+        for fields in reader:
+            if len(fields) != len(header):
+                raise ConfigError(
+                    f"{source} line {reader.line_num}: {len(fields)} fields, the header has "
+                    f"{len(header)}"
+                )
+            yield dict(zip(header, fields, strict=True))
+    except csv.Error as err:
+        raise ConfigError(f"{source} line {reader.line_num}: not CSV ({err})") from None
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """A dataset's or recording's meta.json as a dict; ConfigError naming the file otherwise.
+
+    Refused: bytes that are not UTF-8 JSON (robotd.untrusted_json: too deep, NaN, overlong
+    integers) and JSON that is not an object. OSError when the file cannot be read.
+    """
+    try:
+        meta = untrusted_json.loads(path.read_bytes(), what=str(path))
+    except untrusted_json.UntrustedJsonError as err:
+        raise ConfigError(f"{err}; remove it or use another --out") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(
+            f"{path} holds a JSON {type(meta).__name__}, not an object; it is not a "
+            "meta.json this robotd wrote: remove it or use another --out"
+        )
+    return meta
 
 
 def _check_meta(out: Path, meta: dict[str, Any]) -> None:
     path = out / META_NAME
     if path.exists():
         try:
-            old = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as err:
+            old = read_meta(path)
+        except OSError as err:
             raise ConfigError(
                 f"{path} is unreadable ({err}); remove it or use another --out"
             ) from err
         differs = [k for k in meta if old.get(k) != meta[k]]
         if differs:
-            what = ", ".join(f"{k} {old.get(k)!r} != {meta[k]!r}" for k in differs)
+            what = ", ".join(f"{k} {old.get(k)!r:.60} != {meta[k]!r}" for k in differs)
             raise ConfigError(
                 f"{out} holds another dataset ({what}); resume with the same arguments "
                 "and config, or choose an empty --out"

@@ -35,7 +35,15 @@ import numpy as np
 from robotd import untrusted_json
 from robotd.errors import ConfigError
 from robotd.field import Grid
-from robotd.sim.dataset_io import CSV_FIELDS, CSV_NAME, META_NAME, encode_image, write_atomic
+from robotd.sim.dataset_io import (
+    CSV_FIELDS,
+    CSV_NAME,
+    META_NAME,
+    encode_image,
+    iter_labels,
+    read_meta,
+    write_atomic,
+)
 from robotd.sim.trajectories import wrap_angle
 
 RECORD_LAYOUT = "robotd-record/1"
@@ -43,6 +51,7 @@ RECORD_FIELDS = (*CSV_FIELDS, "t_unix", "label_gap_s")
 LABEL_HISTORY = 2000  # poses kept for matching (~40 s at 50 Hz)
 NS = 1_000_000_000
 MAX_LABEL_T_UNIX = 1e11  # unix seconds (year ~5100): anything later is not a clock
+MAX_FRAME_DIGITS = 12  # a frame number this long is 30 years of frames at 1000 Hz
 
 
 @dataclass(frozen=True)
@@ -97,6 +106,28 @@ def _label_number(msg: dict[str, Any], key: str) -> float:
     if not math.isfinite(number):
         raise ValueError(f"label {key} is not finite")
     return number
+
+
+def last_frame(labels_csv: bytes, source: str = CSV_NAME) -> int:
+    """The highest frame number in a recording's labels.csv (its bytes), -1 when it has none.
+
+    Raises ConfigError naming ``source`` and the line when the file is not one a recorder
+    wrote: not UTF-8 CSV with exactly RECORD_FIELDS as header, rows of that many fields,
+    each frame a decimal number.
+    """
+    if not labels_csv:
+        return -1
+    last = -1
+    rows = iter_labels(labels_csv, source, columns=RECORD_FIELDS, exact=True)
+    for n, row in enumerate(rows, start=1):
+        frame = row["frame"]
+        if not (frame.isascii() and frame.isdecimal() and len(frame) <= MAX_FRAME_DIGITS):
+            raise ConfigError(
+                f"{source} row {n} after the header: frame {frame!r:.40} is not a frame number; "
+                "the file was damaged or not written by the recorder: choose another --out"
+            )
+        last = max(last, int(frame))
+    return last
 
 
 @dataclass
@@ -161,27 +192,25 @@ class Recorder:
     def _open(self) -> int:
         meta_path = self.out / META_NAME
         if meta_path.exists():
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            meta = read_meta(meta_path)
             if meta.get("layout") != RECORD_LAYOUT:
                 raise ConfigError(
-                    f"{self.out} holds a {meta.get('layout')!r} set, not a recording; "
+                    f"{self.out} holds a {meta.get('layout')!r:.60} set, not a recording; "
                     "choose another --out"
                 )
         else:
             meta = {"layout": RECORD_LAYOUT, "image_format": self.fmt, "created_unix": time.time()}
             write_atomic(meta_path, (json.dumps(meta, indent=2) + "\n").encode())
         csv_path = self.out / CSV_NAME
-        last = -1
-        if csv_path.exists():
-            with open(csv_path, newline="", encoding="utf-8") as fh:
-                for row in csv.DictReader(fh):
-                    if row.get("frame", "").isdigit():
-                        last = max(last, int(row["frame"]))
-        else:
-            with open(csv_path, "w", newline="", encoding="utf-8") as fh:
-                csv.writer(fh).writerow(RECORD_FIELDS)
+        data = csv_path.read_bytes() if csv_path.exists() else b""
+        last = last_frame(data, str(csv_path))
         self._csv = open(csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115 - closed in close()
         self._writer = csv.writer(self._csv)
+        if not data:
+            self._writer.writerow(RECORD_FIELDS)
+        elif not data.endswith(b"\n"):  # the last row's line end was lost (power cut)
+            self._csv.write("\r\n")
+        self._csv.flush()
         return last + 1
 
     def close(self) -> None:

@@ -20,8 +20,13 @@ torch-free: `robotd eval` uses this module at run time.
 
 from __future__ import annotations
 
+import ast
 import math
+import os
+import struct
 import time
+import zipfile
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,35 +142,72 @@ class FrameSet:
         return self if m >= len(self) else self.subset(np.arange(m))
 
     def save(self, path: str | Path) -> None:
-        """Write an .npz (uncompressed: the images hardly compress, loading stays fast)."""
+        """Write an .npz (uncompressed: the images hardly compress, loading stays fast).
+
+        Through a temporary file and a rename, so an interrupted save leaves no half file.
+        """
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(
-            p,
-            images=self.images,
-            x=self.x,
-            y=self.y,
-            theta=self.theta,
-            cell=self.cell,
-            field_fraction=self.field_fraction,
-            info=np.array(repr(self.info)),
-        )
+        tmp = p.with_name(f".{p.name}.tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                images=self.images,
+                x=self.x,
+                y=self.y,
+                theta=self.theta,
+                cell=self.cell,
+                field_fraction=self.field_fraction,
+                info=np.array(repr(self.info)),
+            )
+        os.replace(tmp, p)
 
     @classmethod
     def load(cls, path: str | Path) -> FrameSet:
-        """Read a set written by :meth:`save`; OSError/ValueError if it is not one."""
-        import ast
+        """Read a set written by :meth:`save`.
 
-        with np.load(Path(path), allow_pickle=False) as z:
-            return cls(
-                z["images"],
-                z["x"],
-                z["y"],
-                z["theta"],
-                z["cell"],
-                z["field_fraction"],
-                ast.literal_eval(str(z["info"])),
-            )
+        OSError when the file cannot be read; NpzError (a ValueError) naming the file and
+        what is wrong when it is not such a set: not an .npz of plain arrays (pickled
+        objects are refused), an array missing, of another type or shape, sizes that do not
+        match, a cell off the grid, or an ``info`` that is not a dict literal.
+        """
+        p = Path(path)
+        a = read_npz(p, _FRAMESET_ARRAYS)
+        images = a["images"]
+        if images.dtype != np.uint8 or images.ndim != 4 or images.shape[3] != 3:
+            raise NpzError(f"{p}: images must be uint8 (N, S, S, 3), got {_describe(images)}")
+        n = images.shape[0]
+        for key in ("x", "y", "theta", "field_fraction", "cell"):
+            arr = a[key]
+            kind = "iu" if key == "cell" else "f"
+            if arr.dtype.kind not in kind or arr.shape != (n,):
+                want = "integers" if key == "cell" else "floats"
+                raise NpzError(f"{p}: {key} must be {n} {want}, got {_describe(arr)}")
+        cell = a["cell"]
+        if n and (cell.min() < 0 or cell.max() >= Grid().n_cells):
+            raise NpzError(f"{p}: cell numbers must be 0..{Grid().n_cells - 1}")
+        return cls(
+            images,
+            a["x"].astype(np.float64, copy=False),
+            a["y"].astype(np.float64, copy=False),
+            a["theta"].astype(np.float64, copy=False),
+            cell.astype(np.int64, copy=False),
+            a["field_fraction"].astype(np.float64, copy=False),
+            _info_dict(p, a["info"]),
+        )
+
+    @staticmethod
+    def count(path: str | Path) -> int:
+        """How many frames the set at ``path`` holds, from its headers (no image is read).
+
+        OSError / ValueError as :meth:`load`, for what the headers show.
+        """
+        p = Path(path)
+        headers = read_npz(p, _FRAMESET_ARRAYS, headers_only=True)
+        shape = headers["x"][0]
+        if len(shape) != 1:
+            raise NpzError(f"{p}: x must be one value per frame, got shape {shape}")
+        return int(shape[0])
 
     @classmethod
     def concat(cls, sets: list[FrameSet]) -> FrameSet:
@@ -179,6 +221,119 @@ class FrameSet:
             np.concatenate([s.field_fraction for s in sets]),
             {"parts": [s.info for s in sets]},
         )
+
+
+_FRAMESET_ARRAYS: Final = ("images", "x", "y", "theta", "cell", "field_fraction", "info")
+MAX_INFO_CHARS: Final = 1 << 16  # a set's info is a few hundred characters
+_MAX_INFLATE: Final = 1100  # deflate's largest expansion is ~1032:1
+_READ_CHUNK: Final = 1 << 24
+
+
+class NpzError(ValueError):
+    """An .npz file that is not a frame set; the message names the file and the problem."""
+
+
+def _describe(arr: npt.NDArray[Any]) -> str:
+    return f"{arr.dtype} {arr.shape}"
+
+
+def read_npz(path: Path, keys: tuple[str, ...], *, headers_only: bool = False) -> dict[str, Any]:
+    """The arrays ``keys`` of the .npz at ``path`` (or, ``headers_only``, their (shape, dtype)).
+
+    What ``np.load(allow_pickle=False)`` reads, with every failure a ValueError that names
+    the file: not a zip, a member missing, a header that is not .npy, object (pickle)
+    arrays, a size the member's bytes do not hold (checked before anything is allocated,
+    so a header claiming terabytes is refused, not attempted), corrupt or truncated data.
+    OSError only when the file itself cannot be read.
+    """
+    with open(path, "rb") as fh:  # OSError: missing, unreadable
+        size = os.fstat(fh.fileno()).st_size
+        try:
+            with zipfile.ZipFile(fh) as zf:
+                return {k: _read_member(path, zf, k, headers_only, size) for k in keys}
+        except NpzError:
+            raise
+        except (
+            zipfile.BadZipFile,
+            zlib.error,
+            struct.error,
+            EOFError,
+            OSError,
+            ValueError,
+            NotImplementedError,
+            RuntimeError,
+        ) as err:
+            # zipfile's own failures: ValueError for a member name that is not UTF-8,
+            # OSError for a bad seek, NotImplementedError for an unsupported compression,
+            # RuntimeError for an encrypted member
+            raise NpzError(f"{path}: not a readable .npz ({type(err).__name__}: {err})") from None
+
+
+def _read_member(
+    path: Path, zf: zipfile.ZipFile, key: str, headers_only: bool, file_bytes: int
+) -> Any:
+    try:
+        info = zf.getinfo(f"{key}.npy")
+    except KeyError:
+        names = ", ".join(n.removesuffix(".npy") for n in zf.namelist())[:200]
+        raise NpzError(f"{path}: no array {key!r} (it has: {names or 'nothing'})") from None
+    with zf.open(info) as member:
+        try:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+            else:
+                raise NpzError(f"unsupported .npy format version {version}")
+        except (ValueError, SyntaxError, TypeError) as err:
+            raise NpzError(f"{path}: {key} is not a .npy array ({err})") from None
+        if dtype.hasobject:
+            raise NpzError(f"{path}: {key} holds Python objects (pickle), which are refused")
+        if headers_only:
+            return shape, dtype
+        nbytes = math.prod(shape) * dtype.itemsize
+        left = info.file_size - member.tell()
+        if nbytes != left or dtype.itemsize == 0:
+            raise NpzError(
+                f"{path}: {key} claims {shape} of {dtype} ({nbytes} bytes) but holds {left}"
+            )
+        # The zip's sizes are believed only as far as the file's bytes can hold them
+        # (deflate expands at most ~1032 times), so no header makes us allocate terabytes.
+        if info.compress_size > file_bytes or info.file_size > _MAX_INFLATE * info.compress_size:
+            raise NpzError(
+                f"{path}: {key} claims {info.file_size} bytes from {info.compress_size} "
+                f"compressed in a {file_bytes}-byte file"
+            )
+        out = np.empty(nbytes, np.uint8)
+        view = out.data
+        got = 0
+        while got < nbytes:
+            chunk = member.read(min(_READ_CHUNK, nbytes - got))
+            if not chunk:
+                raise NpzError(f"{path}: {key} is truncated ({got} of {nbytes} bytes)")
+            view[got : got + len(chunk)] = chunk
+            got += len(chunk)
+    try:
+        return out.view(dtype).reshape(shape, order="F" if fortran else "C")
+    except (ValueError, TypeError) as err:  # a dtype the bytes cannot be viewed as
+        raise NpzError(f"{path}: {key} cannot be read as {dtype} {shape} ({err})") from None
+
+
+def _info_dict(path: Path, arr: npt.NDArray[Any]) -> dict[str, Any]:
+    """The ``info`` member (the repr of a dict, saved as a 0-d string array) read back."""
+    if arr.dtype.kind != "U" or arr.shape != ():
+        raise NpzError(f"{path}: info must be one string, got {_describe(arr)}")
+    text = str(arr)
+    if len(text) > MAX_INFO_CHARS:
+        raise NpzError(f"{path}: info is {len(text)} characters, over {MAX_INFO_CHARS}")
+    try:
+        info = ast.literal_eval(text)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError) as err:
+        raise NpzError(f"{path}: info is not a Python literal ({type(err).__name__})") from None
+    if not isinstance(info, dict):
+        raise NpzError(f"{path}: info must be a dict, got {type(info).__name__}")
+    return info
 
 
 def omni_renderer(cfg: Config, seed: int) -> RenderFn:
@@ -300,9 +455,12 @@ def build_dataset(
             path = directory / f"chunk{k:03d}_{s}px.npz"
             if not path.exists():
                 return False
-            with np.load(path) as z:
-                if z["x"].shape[0] < sizes[k]:
+            try:
+                if FrameSet.count(path) < sizes[k]:
                     return False
+            except ValueError as err:
+                log(f"rendering chunk {k} again: {err}")
+                return False
         return True
 
     todo = [

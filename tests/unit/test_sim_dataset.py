@@ -104,3 +104,45 @@ def test_cli_writes_a_set_with_progress_and_json(tmp_path, capsys):
     assert "6/6" in captured.err  # the progress bar
     assert len(read_labels(tmp_path)) == 6
     assert json.loads((tmp_path / "meta.json").read_text())["seed"] == 1
+
+
+# Inputs of the fuzz target "dataset" (tests/fuzz) that escaped as another exception
+# type, or gave rows with None in them, before.
+_HEADER = ",".join(CSV_FIELDS).encode()
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        pytest.param(_HEADER + b"\n0,\xff,1\n", "not UTF-8 text", id="UnicodeDecodeError"),
+        pytest.param(_HEADER + b"\n0,17,1.0\n", "line 2: 3 fields, the header has 10", id="short"),
+        pytest.param(_HEADER + b"\n" + b"0," * 11 + b"x\n", "12 fields", id="long"),
+        pytest.param(b"", "is empty", id="empty"),
+        pytest.param(b"a,b\n1,2\n", "lacks column", id="not-labels"),
+        pytest.param(_HEADER + b",frame\n", "frame appear twice", id="twice"),
+        pytest.param(_HEADER + b'\n"' + b"x" * 200_000 + b'"\n', "not CSV", id="csv.Error"),
+    ],
+)
+def test_malformed_labels_are_config_errors_naming_the_file(tmp_path, data, match):
+    (tmp_path / "labels.csv").write_bytes(data)
+    with pytest.raises(ConfigError, match=match) as info:
+        read_labels(tmp_path)
+    assert str(tmp_path / "labels.csv") in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        pytest.param(b"[1, 2]", "not an object", id="AttributeError"),
+        pytest.param(b"[" * 1200, "nested", id="RecursionError"),
+        pytest.param(b'{"layout": "\xff"}', "not UTF-8", id="UnicodeDecodeError"),
+        pytest.param(b'{"seed": ' + b"9" * 4400 + b"}", "not UTF-8 JSON", id="ValueError-digits"),
+        pytest.param(b'{"seed": NaN}', "NaN", id="nan"),
+    ],
+)
+def test_malformed_meta_is_a_config_error_naming_the_file(tmp_path, cfg, data, match):
+    (tmp_path / "meta.json").write_bytes(data)
+    with pytest.raises(ConfigError, match=match) as info:
+        write_dataset(cfg, tmp_path, 2, 1, fmt="png")
+    assert str(tmp_path / "meta.json") in str(info.value)
+    assert not (tmp_path / "labels.csv").exists()  # refused before anything was written

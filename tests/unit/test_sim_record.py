@@ -17,7 +17,7 @@ from robotd.commands.record import record
 from robotd.errors import ConfigError
 from robotd.sensors.camera import EndOfStream, Frame
 from robotd.sim.dataset_io import read_labels
-from robotd.sim.recording import Label, Recorder, parse_label
+from robotd.sim.recording import RECORD_FIELDS, Label, Recorder, parse_label
 
 NS = 1_000_000_000
 
@@ -189,3 +189,55 @@ async def test_record_loop_with_a_base_station_on_loopback(tmp_path):
         x, y, _ = truth(float(r["t_unix"]) - t0)
         assert float(r["x"]) == pytest.approx(x, abs=0.02)
         assert float(r["y"]) == pytest.approx(y, abs=0.02)
+
+
+# Inputs of the fuzz target "dataset" (tests/fuzz) that escaped from Recorder() as another
+# exception type before: a recording to continue is read as untrusted.
+_RECORD_META = json.dumps({"layout": "robotd-record/1", "image_format": "png"}).encode()
+_RECORD_HEADER = ",".join(RECORD_FIELDS).encode()
+
+
+@pytest.mark.parametrize(
+    ("meta", "labels", "match"),
+    [
+        pytest.param(b"[]", b"", "not an object", id="AttributeError-meta"),
+        pytest.param(b"{\xff}", b"", "not UTF-8", id="UnicodeDecodeError-meta"),
+        pytest.param(b"{", b"", "not UTF-8 JSON", id="JSONDecodeError-meta"),
+        pytest.param(
+            _RECORD_META,
+            _RECORD_HEADER + "\n\u00b2".encode() + b",1" * 11,
+            "not a frame number",
+            id="ValueError-superscript-two",
+        ),
+        pytest.param(
+            _RECORD_META,
+            _RECORD_HEADER + b"\n" + b"9" * 4400 + b",1" * 11,
+            "not a frame number",
+            id="ValueError-digits",
+        ),
+        pytest.param(_RECORD_META, b"a,frame\nx\n", "expected exactly", id="AttributeError-None"),
+        pytest.param(_RECORD_META, _RECORD_HEADER + b"\n5,1\n", "2 fields", id="short-row"),
+        pytest.param(_RECORD_META, b"frame\n\xff\n", "not UTF-8", id="UnicodeDecodeError-csv"),
+    ],
+)
+def test_a_damaged_recording_is_refused_by_name(tmp_path, meta, labels, match):
+    (tmp_path / "meta.json").write_bytes(meta)
+    (tmp_path / "labels.csv").write_bytes(labels)
+    with pytest.raises(ConfigError, match=match) as info:
+        Recorder(tmp_path)
+    assert str(tmp_path) in str(info.value)
+
+
+def test_continuing_a_labels_file_whose_last_line_end_was_lost(tmp_path):
+    with Recorder(tmp_path, fmt="png", wall_to_mono_ns=0) as rec:
+        rec.add_label(Label(0, 3.0, 4.0, 0.0))
+        rec.add_frame(0, _image(0))
+        assert rec.process(0, final=True) == 1
+    csv_path = tmp_path / "labels.csv"
+    csv_path.write_bytes(csv_path.read_bytes().rstrip(b"\r\n"))
+    with Recorder(tmp_path, fmt="png", wall_to_mono_ns=0) as rec:
+        assert rec.stats.first_frame == 1
+        rec.add_label(Label(NS, 3.0, 4.0, 0.0))
+        rec.add_frame(NS, _image(1))
+        assert rec.process(NS, final=True) == 1
+    assert [r["frame"] for r in read_labels(tmp_path)] == ["0", "1"]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import math
+import zipfile
 from pathlib import Path
 
 import cv2
@@ -11,7 +13,14 @@ import pytest
 
 from robotd.config import Config
 from robotd.field import Grid
-from robotd.training.data import FrameSet, build_dataset, chunk_seed, render_frames, sample_scenes
+from robotd.training.data import (
+    FrameSet,
+    NpzError,
+    build_dataset,
+    chunk_seed,
+    render_frames,
+    sample_scenes,
+)
 from robotd.training.evaluate import heatmap_png, score
 
 G = Grid()
@@ -152,3 +161,115 @@ def test_heatmap_png(tmp_path: Path) -> None:
     b0 = img[30 + 11 * 80 + 40, 60]
     b107 = img[30 + 40, 8 * 80 + 60]
     assert b0[2] > 200 and b0[1] < 50 and b107[1] > 200 and b107[2] < 50
+
+
+def _small_set() -> FrameSet:
+    return FrameSet(
+        np.zeros((2, 4, 4, 3), np.uint8),
+        np.array([1.0, 2.0]),
+        np.array([3.0, 4.0]),
+        np.array([0.1, -0.2]),
+        np.array([5, 6], np.int64),
+        np.array([0.9, 0.8]),
+        {"seed": 1},
+    )
+
+
+def _npz(**arrays: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _fields(fs: FrameSet) -> dict[str, np.ndarray]:
+    return {
+        "images": fs.images, "x": fs.x, "y": fs.y, "theta": fs.theta, "cell": fs.cell,
+        "field_fraction": fs.field_fraction, "info": np.array(repr(fs.info)),
+    }  # fmt: skip
+
+
+# Inputs of the fuzz target "dataset" (tests/fuzz) that escaped FrameSet.load as another
+# exception type, or as a ValueError that did not name the file, before.
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        pytest.param(b"PK\x03\x04 not a zip", "not a readable .npz", id="BadZipFile"),
+        pytest.param(_npz(images=np.zeros(3), info=np.array("{}")), "no array 'x'", id="KeyError"),
+        pytest.param(
+            _npz(**{**_fields(_small_set()), "info": np.array("[" * 200)}),
+            "info is not a Python literal",
+            id="SyntaxError-info",
+        ),
+        pytest.param(
+            _npz(**{**_fields(_small_set()), "x": np.zeros(3)}), "x must be 2 floats", id="length"
+        ),
+        pytest.param(
+            _npz(**{**_fields(_small_set()), "cell": np.array([0, 999])}),
+            "cell numbers",
+            id="cell",
+        ),
+    ],
+)
+def test_a_file_that_is_not_a_frame_set_is_an_error_naming_it(
+    tmp_path: Path, data: bytes, match: str
+) -> None:
+    path = tmp_path / "set.npz"
+    path.write_bytes(data)
+    with pytest.raises(NpzError, match=match) as info:
+        FrameSet.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_header_claiming_terabytes_is_refused_before_allocating(tmp_path: Path) -> None:
+    # MemoryError before: np.load allocated what the header said.
+    header = io.BytesIO()
+    shape = (2**40, 4, 4, 3)
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "|u1", "fortran_order": False, "shape": shape}
+    )
+    path = tmp_path / "set.npz"
+    with zipfile.ZipFile(path, "w") as zf:
+        for key, arr in _fields(_small_set()).items():
+            zf.writestr(f"{key}.npy", _npy(arr) if key != "images" else header.getvalue() + b"x")
+    with pytest.raises(NpzError, match=r"images claims \(1099511627776, 4, 4, 3\)") as info:
+        FrameSet.load(path)
+    assert str(path) in str(info.value)
+
+
+def _npy(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+def test_a_member_name_that_is_not_utf8_names_the_file(tmp_path: Path) -> None:
+    # UnicodeDecodeError from zipfile before (the fuzzer's first find in this target).
+    good = bytearray(_npz(**_fields(_small_set())))
+    at = good.index(b"images.npy", good.index(b"PK\x01\x02"))  # its central directory entry
+    good[at - 46 + 9] |= 0x08  # general-purpose flag bit 11: the name is UTF-8
+    good[at] = 0xFF
+    path = tmp_path / "set.npz"
+    path.write_bytes(bytes(good))
+    with pytest.raises(NpzError, match=r"not a readable \.npz \(UnicodeDecodeError") as info:
+        FrameSet.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_save_load_count_round_trip_and_a_damaged_chunk_is_rendered_again(
+    tmp_path: Path, monkeypatch
+) -> None:
+    fs = _small_set()
+    fs.save(tmp_path / "s.npz")
+    back = FrameSet.load(tmp_path / "s.npz")
+    assert FrameSet.count(tmp_path / "s.npz") == 2 and back.info == fs.info
+    assert np.array_equal(back.images, fs.images) and back.images.flags.writeable
+    assert [p.name for p in tmp_path.iterdir()] == ["s.npz"]  # no temporary left
+    fake = FakeRender()
+    monkeypatch.setattr("robotd.training.data.omni_renderer", lambda cfg, seed: fake)
+    logs: list[str] = []
+    build_dataset(Config(), 4, 7, tmp_path, out_px=(64,), chunk_size=4, log=logs.append)
+    chunk = tmp_path / "seed7" / "chunk000_64px.npz"
+    chunk.write_bytes(chunk.read_bytes()[:100])  # a chunk cut short
+    again = build_dataset(Config(), 4, 7, tmp_path, out_px=(64,), chunk_size=4, log=logs.append)
+    assert len(fake.calls) == 8 and len(again[64]) == 4
+    assert any("rendering chunk 0 again" in line and str(chunk) in line for line in logs)
