@@ -82,7 +82,9 @@ def test_missing_pose_fields_are_named() -> None:
 
 def test_decode_json_says_what_was_unreadable() -> None:
     assert decode_json(b'{"a": 1}', "pose") == {"a": 1}
-    with pytest.raises(BadMessageError, match="pose payload is not UTF-8 JSON: invalid UTF-8 byte 0xff"):
+    with pytest.raises(
+        BadMessageError, match="pose payload is not UTF-8 JSON: invalid UTF-8 byte 0xff"
+    ):
         decode_json(b"\xff{", "pose payload")
     with pytest.raises(BadMessageError, match="pose payload is nested too deeply"):
         decode_json(b"[" * 5000 + b"]" * 5000, "pose payload")

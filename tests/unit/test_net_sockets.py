@@ -16,7 +16,7 @@ from robotd.errors import CommandError, ConfigError
 from robotd.net.commands import ZMQ_MAXMSGSIZE_BYTES, CommandServer, request
 from robotd.net.publisher import Publisher
 from robotd.net.schema import Command, CommandLimits
-from tests.waiting import within
+from tests.waiting import wait_for_condition, within
 
 ANY_PORT = "tcp://127.0.0.1:*"
 
@@ -215,7 +215,9 @@ async def test_a_pipelining_peer_cannot_starve_another_peers_command(server, ctx
         await flooder.send_multipart([b"", b'{"cmd": "status", "flood": %d}' % i])
         if i % 100 == 99:
             await asyncio.sleep(0)  # zmq.asyncio sends without suspending
-    await until_handled(srv, 50)  # the backlog is arriving at the server
+    await wait_for_condition(  # the backlog is arriving at the server
+        lambda: srv.served + srv.refused >= 50, 10.0, "the flood reaching the server"
+    )
     before = srv.served + srv.refused
     reply = await request(srv.endpoint, {"cmd": "status"}, context=ctx, timeout_s=10.0)
     handled_meanwhile = srv.served + srv.refused - before
@@ -237,10 +239,3 @@ async def test_a_pipelining_peer_cannot_starve_another_peers_command(server, ctx
                 await asyncio.sleep(0)
     flooder.close(linger=0)
     assert got == FLOOD
-
-
-async def until_handled(srv: CommandServer, n: int, timeout_s: float = 10.0) -> None:
-    """Wait until the server has handled at least ``n`` requests."""
-    async with asyncio.timeout(timeout_s):
-        while srv.served + srv.refused < n:
-            await asyncio.sleep(0.001)
