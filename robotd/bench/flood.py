@@ -3,8 +3,9 @@
 The requirement: one peer pipelining requests can neither starve another peer's ``stop``
 nor hold the event loop; the 100 Hz control loop's jitter p99 stays <= 2 ms during a
 flood. One call of the stage is one run of the real :class:`robotd.daemon.Daemon`
-against the simulated robot (as ``daemon.realtime``, :mod:`robotd.bench.daemon`), in a
-fresh interpreter, with flood-off and flood-on windows in the same run:
+against the simulated robot (as ``daemon.realtime``, :mod:`robotd.bench.daemon`, but
+the simulator at nice 10: :data:`SIM_SCHED`), in a fresh interpreter, with flood-off and
+flood-on windows in the same run:
 
 - the windows follow :data:`PATTERN` (off, on, on, off twice: an ABBA order, so a load
   that drifts linearly over the run weighs on both conditions alike), SEGMENT_S each,
@@ -15,8 +16,9 @@ fresh interpreter, with flood-off and flood-on windows in the same run:
   per condition;
 - the flooder (:func:`run_flooder`) is a separate process, as a real flood comes over
   the network from another machine and spends none of the daemon interpreter's CPU. It
-  runs under SCHED_IDLE (as ``sim.process_sched=idle`` runs the simulator; nice 19 where
-  that is refused), so it takes only CPU the daemon leaves. It is one DEALER that keeps
+  runs under SCHED_IDLE (as ``sim.process_sched=idle`` runs the simulator in
+  ``daemon.realtime``; nice 19 where that is refused), so it takes only CPU the daemon
+  leaves. It is one DEALER that keeps
   WINDOW requests in flight as fast as replies come back, cycling through :data:`MIX`:
   six kinds of malformed command (2000-deep nesting, invalid UTF-8, truncated JSON,
   NaN, an unknown key, a wrong type) and two valid ``status`` (the expensive valid one);
@@ -30,9 +32,10 @@ fresh interpreter, with flood-off and flood-on windows in the same run:
 Reported in the extras (``*_flood`` is the flood condition): control jitter p50/p99 and
 ticks skipped, pose rates, the daemon's CPU, the event-loop thread's CPU and its time
 runnable but waiting for a CPU (``loop_thread_waiting_for_cpu_pct``, from schedstat),
-frames rendered and CNN results (the simulator is SCHED_IDLE too: where the machine has
-no CPU to spare it renders fewer frames, and the daemon then has less vision work in that
-condition; compare ``frames_rendered_hz``), the requests sent, answered
+frames rendered and CNN results (the simulator runs at nice 10, :data:`SIM_SCHED`; where
+the machine has no CPU to spare it still renders fewer frames in the flood windows, and
+the daemon then has less vision work there: compare ``frames_rendered_hz``), the
+requests sent, answered
 and handled per second, the flooder's mean in-flight count (near WINDOW: the server is
 the bottleneck; far below: the flooder was starved of CPU), the command server's
 counters, the commands task's restarts, the server's own cost per request kind
@@ -81,6 +84,12 @@ PROBE_COMMAND: Final = b'{"cmd": "stop"}'
 DRAIN_TIMEOUT_S: Final = 5.0  # the flooder waits this long for its last replies after "off"
 FLOODER_START_S: Final = 60.0
 COST_REPEATS: Final = 200  # server cost per request kind: calls timed (median)
+# The simulator (the camera's frames) at nice 10, not SCHED_IDLE as in daemon.realtime: a
+# flood keeps the event loop ~80-95 % busy, and with the machine's other core taken (a
+# shared host) a SCHED_IDLE simulator rendered 1-6 frames/s in the flood windows against
+# 20-30 without, so the daemon had almost no vision work while flooded and the two
+# conditions were not alike. On the robot the camera is hardware and delivers 30 fps.
+SIM_SCHED: Final = "nice"
 MALFORMED: Final[tuple[tuple[str, bytes], ...]] = (
     ("deep_nesting", b"[" * 2000 + b"]" * 2000),
     ("invalid_utf8", b'{"cmd": "status", "x": "\xff\xfe"}'),
@@ -676,11 +685,17 @@ async def _flood_run(
     return out
 
 
-def flood_metrics(cfg: Config | None = None, **kwargs: Any) -> dict[str, Any]:
-    """:func:`_flood_run` on the benchmark's configuration (robotd.bench.daemon.bench_config)."""
+def flood_config(*overrides: str) -> Config:
+    """The benchmark's configuration (robotd.bench.daemon.bench_config) with the simulator
+    at nice 10 instead of SCHED_IDLE (:data:`SIM_SCHED`); ``overrides`` come after."""
     from robotd.bench.daemon import bench_config
 
-    return asyncio.run(_flood_run(cfg or bench_config(), **kwargs))
+    return bench_config(f"sim.process_sched={SIM_SCHED}", *overrides)
+
+
+def flood_metrics(cfg: Config | None = None, **kwargs: Any) -> dict[str, Any]:
+    """:func:`_flood_run` on ``cfg`` (default :func:`flood_config`)."""
+    return asyncio.run(_flood_run(cfg or flood_config(), **kwargs))
 
 
 def _in_fresh_process() -> dict[str, Any]:
@@ -718,7 +733,7 @@ def main(argv: list[str]) -> int:
     [--set KEY=VALUE ...]``, or ``flooder ...`` (the flooder process)."""
     if argv[:1] == ["flooder"]:
         return _flooder_main(argv[1:])
-    from robotd.bench.daemon import UNIT_RT_PRIORITY, bench_config
+    from robotd.bench.daemon import UNIT_RT_PRIORITY
     from robotd.commands.common import print_json_line, print_table
 
     sets = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--set"]
@@ -727,7 +742,7 @@ def main(argv: list[str]) -> int:
     if "--rt" in argv:  # --rt [PRIORITY]: the unit's scheduling, as robotd.bench.daemon
         nxt = argv[argv.index("--rt") + 1] if argv.index("--rt") + 1 < len(argv) else ""
         rt = int(nxt) if nxt.isdigit() else UNIT_RT_PRIORITY
-    metrics = flood_metrics(bench_config(*sets), mix=mix, rt_priority=rt)
+    metrics = flood_metrics(flood_config(*sets), mix=mix, rt_priority=rt)
     metrics["settings"] = sets
     print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.1f}; daemon "
           f"{metrics['scheduling']}; flooder {metrics['flooder_sched']}, mix {mix}")  # fmt: skip

@@ -19,7 +19,6 @@ import zmq.asyncio
 import robotd.daemon.service
 import robotd.daemon.simproc
 from robotd.bench import flood
-from robotd.bench.daemon import bench_config
 from robotd.net.commands import CommandServer
 from robotd.net.schema import Command
 from tests.waiting import wait_for_condition, within
@@ -88,7 +87,7 @@ def test_the_mix_holds_every_malformed_kind_and_status() -> None:
 
 @pytest.mark.slow
 async def test_a_short_flood_run_reports_both_conditions() -> None:
-    cfg = bench_config("vision.method=none", "camera.fps=10", "imu.bias_calibration_s=0.5",
+    cfg = flood.flood_config("vision.method=none", "camera.fps=10", "imu.bias_calibration_s=0.5",
                        "log.level=WARNING")  # fmt: skip
     run = flood._flood_run(
         cfg, warmup_s=0.5, segment_s=1.0, settle_s=0.2, pattern=("off", "on", "off"),
