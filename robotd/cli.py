@@ -1,6 +1,6 @@
 """The `robotd` command line: one subcommand per module in robotd/commands/.
 
-Subcommands are imported lazily (python-can's backend registry, STYLE.md point 2), so
+Subcommands are imported lazily (after python-can's backend registry), so
 `robotd echo` never imports OpenCV and a missing optional piece (torch for `train`) is a
 clear one-line error, not an import crash.
 """

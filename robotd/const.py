@@ -1,4 +1,4 @@
-"""Timing, rate and physical constants in one place, units in the names (STYLE.md point 7).
+"""Timing, rate and physical constants in one place, units in the names, odd ones explained.
 
 Values that config may override are only the *defaults* here; config/schema.py
 refers to them so that the number lives in one place.
@@ -12,7 +12,7 @@ from __future__ import annotations
 STANDARD_GRAVITY_M_S2 = 9.80665
 
 # --- Sensors -----------------------------------------------------------------
-IMU_RATE_HZ = 200.0  # issue 4: >= 200 Hz gyro samples
+IMU_RATE_HZ = 200.0  # target: >= 200 Hz gyro samples
 IMU_BIAS_CALIBRATION_S = 1.0  # robot held still this long at start-up
 CAMERA_FPS = 30.0
 # A frame older than this is stale: V4L2 read() can keep "succeeding" after unplug.

@@ -1,4 +1,4 @@
-"""The one small exception tree of robotd (STYLE.md point 9).
+"""The one small exception tree of robotd.
 
 Configuration errors (the user must change a file or a flag) are kept apart from
 runtime faults (hardware, link, model): the daemon refuses to start on the first

@@ -1,8 +1,8 @@
-"""Field geometry, markings and the paper's 108-cell grid (seeds/000 eq. 13-15).
+"""Field geometry, markings and the paper's 108-cell grid (Dikairono et al. 2020, eq. 13-15).
 
-Frame F (DESIGN.md section 4): origin at the field corner of cell 0, x_f across
-the 9 columns of cells, y_f along the 12 rows, metres. Cells are 0.75 m squares:
-``class = row * 9 + col``.
+Frame F (what the paper's eq. 13-15 imply; every module uses it): origin at the field
+corner of cell 0, x_f across the 9 columns of cells, y_f along the 12 rows, metres. Cells
+are 0.75 m squares: ``class = row * 9 + col``.
 
 The grid covers 6.75 m x 9 m. The paper's national wheeled-soccer field has a
 6 m x 9 m playing area; we centre it on the grid (x_f from 0.375 to 6.375 m),
@@ -195,7 +195,7 @@ def krsbi_field() -> FieldGeometry:
         goal_width=2.0,
         corner_radius=0.5,
         line_width=0.08,
-        notes="6 x 9 m playing area (seeds/000); marking sizes scaled from MSL, approximate.",
+        notes="6 x 9 m playing area (the paper); marking sizes scaled from MSL, approximate.",
     )
 
 
@@ -320,7 +320,7 @@ class Grid:
         return {"x": row * self.cols + mc, "y": mr * self.cols + col, "xy": mr * self.cols + mc}
 
 
-# --- The paper's equations, literally (seeds/000 section 3.5 and 4.2) -------------------
+# --- The paper's equations, literally (Dikairono et al. 2020, sections 3.5 and 4.2) -------
 
 _PAPER_CELL_CM: Final = 75.0
 _PAPER_HALF_CM: Final = 37.5

@@ -1,6 +1,6 @@
-"""Four-wheel omni drive kinematics, seeds/000 section 2.5, eq. 3-5, and their inverse.
+"""Four-wheel omni drive kinematics, Dikairono et al. 2020, section 2.5, eq. 3-5, and their inverse.
 
-Frames (DESIGN.md section 4): field F (x_f, y_f); robot R with y_r forward and x_r to
+Frames (the whole package uses them): field F (x_f, y_f); robot R with y_r forward and x_r to
 the right; θ = θ_fR the heading from +x_f to the robot's forward axis, CCW positive.
 
 - eq. 3 (as printed): [ẋ_r, ẏ_r, θ̇] = [[sin θ, -cos θ, 0], [cos θ, sin θ, 0], [0, 0, 1]] · [ẋ_f, ẏ_f, θ̇].

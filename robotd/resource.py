@@ -1,4 +1,4 @@
-"""Context-manager mixins for resources with an idempotent ``close()`` (STYLE.md point 8).
+"""Context-manager mixins for resources with an idempotent ``close()``.
 
 Every resource of the daemon (sockets, device sources, the sd_notify socket) is a
 context manager whose exit closes it. These mixins hold that boilerplate once:

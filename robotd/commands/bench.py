@@ -1,4 +1,4 @@
-"""`robotd bench [--json] [--only NAME] [--area AREA]`: the performance suite (issue 11).
+"""`robotd bench [--json] [--only NAME] [--area AREA]`: the performance suite.
 
 Prints the machine (CPU, cores, load before and after, library versions), one row per
 stage (p50, p99, fastest call, process CPU per call, throughput) and the ratios; with

@@ -1,4 +1,4 @@
-"""`robotd dataset`: render a training set in the paper's layout (seeds/000 section 4.1-4.2).
+"""`robotd dataset`: render a training set in the paper's layout (its sections 4.1-4.2).
 
 ``robotd dataset --n 2000 --seed 1 --out DIR`` writes DIR/000 ... DIR/107 (one folder per
 cell), file names carrying x, y, theta, DIR/labels.csv with the ground truth and

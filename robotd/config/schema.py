@@ -397,7 +397,7 @@ class FusionSection:
     push_min_offset_m: float = opt(
         0.45, min=0.05, doc="accepted fixes this far off along x or y also disagree (> half a cell)"
     )
-    # 1 since the CNN trained with robots in contact (session 6): 2 had made a robot kidnapped
+    # 1 since the CNN was trained with robots in contact: 2 had made a robot kidnapped
     # while slipping (put down with its wheels turning) wait ~1 s more, long enough to drive
     # into the carpet's edge where every fix is wrong (seed 10305: 15 s to recover).
     kidnap_slip_factor: int = opt(

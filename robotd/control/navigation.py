@@ -1,4 +1,4 @@
-"""Go-to-point navigation (seeds/000 section 2.4) and the motion limits it obeys.
+"""Go-to-point navigation (Dikairono et al. 2020, section 2.4) and the motion limits it obeys.
 
 The paper's navigation takes the goal (x_fR, y_fR, θ_fR) and the robot's pose and
 outputs field-frame velocities (ẋ_f, ẏ_f, θ̇_f), which eq. 3-5 turn into wheel speeds

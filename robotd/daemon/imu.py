@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 BATCH_YIELD: Final = 5  # samples applied between yields to the loop (~1 ms of EKF work)
-SAMPLE_TIMEOUT_S: Final = 0.25  # no gyro this long: the IMU is failed (DESIGN.md 8)
+SAMPLE_TIMEOUT_S: Final = 0.25  # no gyro this long: the IMU is failed
 STATES: Final = {"ok": "ok", "degraded": "degraded", "calibrating": "degraded",
                  "starting": "degraded"}  # fmt: skip
 

@@ -1,6 +1,6 @@
 """The marker task: 360 camera frames -> MarkerLocalizer (in an executor) -> pose fix -> EKF.
 
-The second localization source of DESIGN.md 5.2 (``vision.method = "markers"`` or
+The second localization source (the marker method, ``vision.method = "markers"`` or
 ``"both"``), wired like the CNN's (:mod:`robotd.daemon.vision`): its own frame source (the
 grab thread keeps the newest frame), at most ``markers.solve_rate_hz`` solves a second,
 :meth:`robotd.markers.localizer.MarkerLocalizer.locate` on a one-thread executor (OpenCV

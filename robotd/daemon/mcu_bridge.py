@@ -41,7 +41,7 @@ WATCH_HZ: Final = 20.0  # how often the link's state is judged (connect, loss, h
 BATCH_YIELD: Final = 5  # messages handled between yields to the loop (~1 ms of work)
 # An odometry interval outside this is a reset or a lost stretch, not a speed sample.
 ODOMETRY_MAX_GAP_S: Final = 0.5
-IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, issue 4's gyro rate
+IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, const.IMU_RATE_HZ
 
 
 def _wrap_u32(d: int) -> int:

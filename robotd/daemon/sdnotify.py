@@ -7,7 +7,7 @@ and we want the send to be non-blocking and to never raise into the daemon. Outs
 systemd ($NOTIFY_SOCKET unset) every call is a no-op that returns False.
 
 The watchdog interval comes from $WATCHDOG_USEC (and applies only to our pid when
-$WATCHDOG_PID is set); the daemon pings at half of it (DESIGN.md section 8).
+$WATCHDOG_PID is set); the daemon pings at half of it, as sd_watchdog_enabled(3) advises.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Supervised asyncio tasks: a failure is logged, reported, stops the motors, and restarts.
 
-DESIGN.md section 7: every task of the daemon runs under :class:`Supervisor`. When its
+Every task of the daemon runs under :class:`Supervisor`. When its
 coroutine raises, the supervisor logs the error with its traceback, marks the task's
 health component failed with the reason, calls ``on_failure`` (the daemon stops the
 motors there), waits, and starts a fresh coroutine. The wait doubles from

@@ -1,4 +1,4 @@
-"""Sensor fusion: the pose EKF over odometry, gyro and vision (issue 7)."""
+"""Sensor fusion: the pose EKF over odometry, gyro and vision."""
 
 from robotd.fusion.ekf import PoseEkf
 from robotd.fusion.types import FusionStats, PoseEstimate

@@ -1,4 +1,4 @@
-"""PoseEkf: filterpy's ExtendedKalmanFilter over odometry, gyro and vision (issue 7).
+"""PoseEkf: filterpy's ExtendedKalmanFilter over odometry, gyro and vision.
 
 State and frames are in :mod:`robotd.fusion.model` (x, y, θ, body velocity u, v, gyro
 bias, odometry scales c_v, c_w); the machinery (prediction, gating, damped updates,

@@ -45,7 +45,7 @@ THETA_NOISE_RAD2_PER_S = 1e-8  # keeps P positive definite along θ with a perfe
 
 
 class _Kf(ExtendedKalmanFilter):  # filterpy ships no type hints: a subclass of Any
-    """filterpy's EKF with our nonlinear motion model (DESIGN.md section 8)."""
+    """filterpy's EKF with our nonlinear motion model (``predict_x`` overridden)."""
 
     def __init__(self) -> None:
         super().__init__(dim_x=m.DIM_X, dim_z=1)

@@ -1,6 +1,6 @@
 """The EKF's state, motion model and measurement models (pure functions, no history).
 
-State vector (8,), frames per DESIGN.md section 4:
+State vector (8,), frames as in robotd.field and robotd.kinematics:
 
 ====  =========  ===============================================================
  idx   name       meaning

@@ -1,14 +1,15 @@
 """Spherical-camera geometry: rotations, bearings, the equirectangular and pinhole mappings.
 
-Frames (DESIGN.md section 4, extended to 3D for the report's camera):
+Frames (robotd.field's frame F and robotd.kinematics' heading, extended to 3D for the
+report's camera):
 
 - World / room frame W: x, y on the floor (the marker map's frame; on the soccer robot the
   field frame F), z up. Metres.
 - Camera frame C: x_c forward (the robot's forward axis), y_c left, z_c up.
 - Orientation: ``R_wc = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` maps camera-frame vectors into the
-  world. ``yaw`` is the heading θ of DESIGN.md (CCW from +x, of the forward axis). ``pitch``
-  turns about the camera's left axis (positive tips the forward axis *down*), ``roll`` about
-  the forward axis (positive lifts the left side). Radians.
+  world. ``yaw`` is the heading θ of robotd.kinematics (CCW from +x, of the forward axis).
+  ``pitch`` turns about the camera's left axis (positive tips the forward axis *down*),
+  ``roll`` about the forward axis (positive lifts the left side). Radians.
 - Bearing of a camera-frame direction b: azimuth ``az = atan2(b_y, b_x)`` (CCW from forward,
   positive to the left, (-π, π]) and elevation ``el = atan2(b_z, hypot(b_x, b_y))``.
 - Equirectangular image W x H (2:1), pixel centres at integer coordinates (OpenCV's):

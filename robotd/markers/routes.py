@@ -1,4 +1,4 @@
-"""The report's four test routes in its 10 x 10 m room (seeds/001, "TESTS").
+"""The four test routes of the angle-of-arrival report (section 6, "TESTS"), 10 x 10 m room.
 
 The report gives each route's first and last coordinates (x, y, z in metres; z is the
 camera height, 4.00 at the start and 3.99 at the end) and its shape; we join them with

@@ -1,4 +1,4 @@
-"""The base-station map UI (seeds/001 section 3.1.5): `robotd monitor`.
+"""The base-station map UI (the angle-of-arrival report, section 3.1.5): `robotd monitor`.
 
 An aiohttp server subscribes to each robot's pose and health stream (ZeroMQ SUB) and
 pushes them over a WebSocket to a small plain page (static/) that draws the field or

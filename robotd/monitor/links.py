@@ -37,8 +37,8 @@ from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
 
-# Pose comes at 100 Hz and health at >= 1 Hz (DESIGN.md section 6): one second without
-# either is a robot in trouble; three is a robot gone.
+# Pose comes at 100 Hz and health at >= 1 Hz (const.POSE_RATE_HZ, HEALTH_RATE_HZ): one
+# second without either is a robot in trouble; three is a robot gone.
 LINK_STALE_S: Final = 1.0
 LINK_OFFLINE_S: Final = 3.0
 # A daemon answers a command within its control period (10 ms); 1.5 s covers Wi-Fi.

@@ -1,6 +1,6 @@
 """What the map page draws: a field preset or the report's marker room, as plain JSON.
 
-Everything is in frame F (DESIGN.md section 4), metres; the page draws x_f to the right
+Everything is in frame F (robotd.field), metres; the page draws x_f to the right
 and y_f up, to scale. The browser only draws what this module describes, so the field's
 markings come from :mod:`robotd.field` (one source of truth with the renderer and the CNN).
 """
@@ -12,7 +12,7 @@ from typing import Any, Final
 
 from robotd.field import FIELD_PRESETS, Grid, field_preset
 
-# seeds/001 section 3.1.5 and 5.2: the report's test room is 10 m x 10 m.
+# The angle-of-arrival report, sections 1.1 and 4.5: its test room is 10 m x 10 m.
 ROOM_SIZE_M: Final = 10.0
 ROOM_PRESET: Final = "room"
 MAP_PRESETS: Final = (*sorted(FIELD_PRESETS), ROOM_PRESET)
@@ -84,7 +84,7 @@ def room_map(
     return {
         "kind": "room",
         "name": ROOM_PRESET,
-        "notes": f"marker room, {sx:g} x {sy:g} m (the report's is 10 x 10 m, seeds/001)",
+        "notes": f"marker room, {sx:g} x {sy:g} m (the angle-of-arrival report's is 10 x 10 m)",
         "bounds": [0.0, 0.0, sx, sy],
         "carpet": [0.0, 0.0, sx, sy],
         "playing_area": [0.0, 0.0, sx, sy],

@@ -1,4 +1,4 @@
-"""Check the daemon's messages (DESIGN.md section 6) before the page draws them.
+"""Check the daemon's messages (robotd/net/messages.schema.json) before the page draws them.
 
 The monitor trusts nothing it receives over the network: a message that breaks the
 contract is refused with a message naming the field, counted, and shown to the operator
@@ -17,7 +17,7 @@ from robotd.errors import ConfigError, RobotdError
 SCHEMA_VERSION: Final = 1
 POSE_TOPIC: Final = b"pose"
 HEALTH_TOPIC: Final = b"health"
-# The commands the page may send (DESIGN.md section 6); anything else is refused here,
+# The commands the page may send (the schema's commands); anything else is refused here,
 # before it reaches a robot.
 ALLOWED_COMMANDS: Final = frozenset(
     {"status", "start", "stop", "goto", "velocity", "set_heading_offset", "set_pose", "set_rate"}
@@ -28,7 +28,7 @@ _ENDPOINT_RE: Final = re.compile(r"^tcp://(?P<host>\[[0-9a-fA-F:.]+\]|[^:/\s]+):
 
 
 class BadMessageError(RobotdError):
-    """A pose, health or reply message does not follow the contract (DESIGN.md section 6)."""
+    """A pose, health or reply message does not follow the contract (messages.schema.json)."""
 
 
 def _number(msg: dict[str, Any], key: str, *, nullable: bool = False) -> float | None:

@@ -1,6 +1,6 @@
 """ZeroMQ: the pose/health/cnn PUB socket, the command socket (a ROUTER for REQ clients), the message schema.
 
-See ``messages.schema.json`` for the contract (DESIGN.md section 6).
+See ``messages.schema.json`` for the contract (topics, commands, replies, ``"v": 1``).
 """
 
 from robotd.net.commands import CommandServer, request

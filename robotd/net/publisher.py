@@ -1,7 +1,7 @@
 """The ZeroMQ PUB socket: ``[topic, payload]`` messages that never block the loop.
 
 A PUB socket drops messages for a subscriber whose queue is at the high-water mark
-(DESIGN.md section 8), which is what a pose stream wants: a slow base station loses old
+and never blocks, which is what a pose stream wants: a slow base station loses old
 poses, the robot never waits. ``CONFLATE`` is not used: it keeps one *part* of a
 multipart message and would separate topics from payloads.
 """

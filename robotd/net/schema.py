@@ -1,4 +1,4 @@
-"""The ZeroMQ message contract (DESIGN.md section 6), version ``"v": 1``.
+"""The ZeroMQ message contract, version ``"v": 1``.
 
 The JSON Schema beside this file (``messages.schema.json``) documents every message for
 outside readers; this module builds the published messages and validates incoming

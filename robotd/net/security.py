@@ -1,6 +1,6 @@
 """Who may command the robot: loopback by default, ZeroMQ CURVE for anything else.
 
-The rule (issue 12, docs/SECURITY.md):
+The rule (docs/SECURITY.md):
 
 - the command socket binds to loopback (``tcp://127.0.0.1:5557``) unless the config
   says otherwise; on loopback only processes on the robot itself can command it;

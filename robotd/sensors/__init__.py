@@ -1,8 +1,9 @@
 """Sensors: the gyro (robotd.sensors.imu) and the omni camera (robotd.sensors.camera).
 
-Backends by name, imported lazily (python-can's ``BACKENDS``, STYLE.md point 2): config
-picks one with ``imu.backend`` / ``camera.backend``; the hardware transport can be injected
-(``bus=``, ``capture_factory=``; gpiozero's ``pin_factory``, STYLE.md point 1).
+Backends by name, imported lazily (python-can's ``BACKENDS``; a missing driver is a clear
+error, not an import crash): config picks one with ``imu.backend`` / ``camera.backend``; the
+hardware transport can be injected (``bus=``, ``capture_factory=``; gpiozero's
+``pin_factory``).
 
 - IMU: ``mpu6050`` (smbus2 on /dev/i2c-N), ``mcu`` (samples relayed by the microcontroller;
   feed them with ``McuImuSource.feed``), ``sim`` (the same MPU6050 driver against

@@ -1,6 +1,6 @@
 """The clock the sensor code reads and sleeps on, injectable so tests run in simulated time.
 
-Every sensor timestamp is a ``time.monotonic_ns()`` int (DESIGN.md section 4). The driver
+Every sensor timestamp is a ``time.monotonic_ns()`` int, taken at acquisition. The driver
 threads take a :class:`Clock` so that a test (or the non-realtime simulator) can hand them a
 :class:`ManualClock` whose ``sleep`` advances time instantly: 60 s of gyro integration then
 runs in well under a second, and the fake chip (which reads the same clock) produces

@@ -1,4 +1,4 @@
-"""Rendered training sets in the paper's layout (seeds/000 section 4.1-4.2).
+"""Rendered training sets in the paper's layout (Dikairono et al. 2020, sections 4.1-4.2).
 
 Layout of a dataset directory::
 

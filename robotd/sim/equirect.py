@@ -1,6 +1,6 @@
 """A 360-degree equirectangular camera in a box room with ArUco markers on its walls.
 
-The report's simulated world (seeds/001, Webots): a room (10 x 10 m), markers of known
+The report's simulated world (its section 4.5, Webots): a room (10 x 10 m), markers of known
 position on the walls, a spherical camera on the vehicle. This renderer ray-casts the
 equirectangular image (conventions in :mod:`robotd.markers.geometry`) against the room's
 six faces in one vectorised pass (at half resolution: the surfaces carry only smooth

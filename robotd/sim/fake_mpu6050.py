@@ -4,7 +4,8 @@ It is a model of the chip, not of our driver: the register addresses and bit fie
 are written from the InvenSense register map (RM-MPU-6000A-00 rev 4.2) independently of
 ``robotd.sensors.imu.mpu6050_regs``, so a wrong address or bit in the driver shows up as a
 chip that does not do what the driver expected, and as an entry in :attr:`register_writes`
-that a test can assert on (gpiozero ``MockPin`` style history, STYLE.md point 4).
+that a test can assert on (gpiozero ``MockPin`` style history: a fake is a faithful,
+scriptable model of the hardware).
 
 What it models:
 - reset values (all 0 except PWR_MGMT_1 = 0x40, asleep; WHO_AM_I configurable, clones answer

@@ -1,4 +1,4 @@
-"""The simulated-match evaluation (issue 7): ``run_match(cfg, duration_s, seed, plot=None)``.
+"""The simulated-match evaluation: ``run_match(cfg, duration_s, seed, plot=None)``.
 
 What runs, in simulated time and as fast as the CPU allows (no threads, no sockets):
 
@@ -54,7 +54,7 @@ from robotd.sim.match_sensors import Gyro, Odometer, mean_body_accel
 log = logging.getLogger(__name__)
 
 PHYSICS_DT_S = 0.005  # world, motors and gyro polling step (the 200 Hz gyro rate)
-CONTROL_EVERY = 2  # control at 100 Hz (DESIGN.md, const.CONTROL_RATE_HZ)
+CONTROL_EVERY = 2  # control at 100 Hz (const.CONTROL_RATE_HZ)
 TRACE_EVERY = 2  # errors sampled at 100 Hz
 VISION_LATENCY_S = 0.08  # capture -> CNN answer on the robot's NUC: ~12 fixes per second
 CALIBRATION_MARGIN_S = 0.3  # still time beyond imu.bias_calibration_s before kick-off

@@ -1,6 +1,7 @@
 """The omni-vision renderer: the upward camera under the cone mirror, the paper's Io.
 
-Image convention (docs/INTERFACES, everyone relies on it): a ground point at robot-frame
+Image convention (defined here; the line mark, the compass and the CNN rely on it, and
+tests/unit/test_sim_omni.py checks it): a ground point at robot-frame
 offset (x_r right, y_r forward) appears at image direction u = +x_r, v = -y_r from the
 mirror centre (robot forward = image up), at radius ``ground_to_radius(hypot(x_r, y_r))``.
 So a field direction φ (CCW from +x_f) appears at image angle atan2(-dv, du) = φ - θ + 90°.

@@ -185,7 +185,7 @@ def turns(
     start: Pose = (1.5, 1.5, math.pi / 2), *, leg_m: float = 1.5, radius_m: float = 0.4,
     speed_m_s: float = 0.8,
 ) -> Chain:  # fmt: skip
-    """Drive a zig-zag with a left and a right arc turn, then turn 180° in place."""
+    """Drive a zig-zag with a left and a right arc turn, then a half turn (180°) in place."""
     x, y, th = start
     pts = [(x, y)]
     heading = th
@@ -318,8 +318,8 @@ class _Truncated(Trajectory):
         return self.inner.velocity_at(min(t_s, self.duration_s))
 
 
-# The report's routes (seeds/001, section "Test scenario 1-4"): first and last (x, y) of
-# each in its 10 x 10 m room, camera 0.4 m up; the shapes between are our reading of its
+# The angle-of-arrival report's routes (section 6, "Test scenario 1-4"): first and last
+# (x, y) of each in its 10 x 10 m room, camera 0.4 m up; the shapes between are our reading of its
 # figures (straight; drive up then turn right / left; up, across, back down).
 REPORT_ROOM_M = 10.0
 REPORT_CAMERA_HEIGHT_M = 0.4

@@ -82,7 +82,7 @@ def write_meta(path: str | Path, meta: ModelMeta) -> None:
     entry.key, entry.value = META_KEY, meta.to_json()
     proto.producer_name = "robotd"
     proto.doc_string = (
-        f"seeds/000 CNN, {meta.input_px}px, encoding {meta.encoding_spec.tag}, "
+        f"Dikairono et al. 2020 CNN, {meta.input_px}px, encoding {meta.encoding_spec.tag}, "
         f"{meta.grid_cols}x{meta.grid_rows} cells"
     )
     onnx.checker.check_model(proto)

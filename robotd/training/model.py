@@ -1,4 +1,4 @@
-"""The paper's localization CNN in torch (seeds/000 section 3.4), input size configurable.
+"""The paper's localization CNN in torch (Dikairono et al. 2020, section 3.4), any input size.
 
 Four times [conv K=32, F=4, S=1, P=0; ReLU; max-pool 2x2 stride 2], then dense 256 and
 dense ``n_classes`` (108). The paper's input is 360x360x3; on this project's 2 CPU cores we

@@ -1,4 +1,4 @@
-"""Training the localization CNN (seeds/000 section 4.3), with checkpoints and resume.
+"""Training the localization CNN (Dikairono et al. 2020, section 4.3), with checkpoints and resume.
 
 The paper: 90 % / 10 % training / validation split; stop when the loss changes by less
 than 0.001 for 5 epochs; keep the model with the smallest loss. We watch the validation

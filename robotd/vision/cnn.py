@@ -1,4 +1,4 @@
-"""The CNN self-localizer at run time (seeds/000 sections 3.1-3.5) on onnxruntime.
+"""The CNN self-localizer at run time (Dikairono et al. 2020, sections 3.1-3.5) on onnxruntime.
 
 Per frame: pre-processing (3.1) -> the heading encoding the model was trained with
 (the line mark of 3.2-3.3, or our de-rotation / heading input) -> onnxruntime -> the 108

@@ -5,9 +5,9 @@ sees near the robot give its heading up to a multiple of 90°. The gyro knows th
 to a degree or two but drifts (bias random walk, ~0.01 °/s after calibration); the lines
 do not drift, so the filter takes the candidate nearest its own heading as a heading
 measurement (:meth:`robotd.fusion.ekf.PoseEkf.update_heading_mod`). This is not in the
-paper (seeds/000 uses the gyro alone); it is how field robots usually bound yaw drift.
+paper (Dikairono et al. 2020 use the gyro alone); it is how field robots usually bound yaw drift.
 
-Method, per frame (robot frame: x_r right, y_r forward, DESIGN.md section 4):
+Method, per frame (robot frame: x_r right, y_r forward, robotd.kinematics):
 
 1. a fixed ``cv2.remap`` warps the floor within ``range_m`` into a top-down grid of
    ``cell_m`` cells through the mirror calibration (image convention of robotd.sim.omni:

@@ -1,10 +1,10 @@
-"""The gyrocompass line mark (seeds/000 sections 3.2-3.3, eq. 7-9) and its alternatives.
+"""The gyrocompass line mark (the paper, sections 3.2-3.3, eq. 7-9) and its alternatives.
 
 Eq. 8: the line starts at the image centre (x_c, y_c) and ends at
 ``(x_e, y_e) = (x_c, y_c) - l_vm * (cos θ_f, sin θ_f)``, in pixel coordinates (u right,
 v down). Eq. 9 draws it with ``cv2.line(Ip, start, end, (0, 0, 255), w_vm)``.
 
-With the omni image convention of INTERFACES.md (a field direction φ appears at image
+With the omni image convention of robotd.sim.omni (a field direction φ appears at image
 angle φ - θ + 90°, CCW with v up), the end point lies at image angle 180° - θ_f, which is
 where the field's +y_f direction appears: the line mark is a compass needle that always
 points along +y_f, whatever the robot's heading. The tests check exactly that.

@@ -1,4 +1,4 @@
-"""Image pre-processing of seeds/000 section 3.1: omni frame Io -> field image Ip.
+"""Image pre-processing of Dikairono et al. 2020, section 3.1: omni frame Io -> field image Ip.
 
 Steps, as the paper gives them:
 
@@ -11,7 +11,7 @@ Steps, as the paper gives them:
 4. crop the centre square (360 x 360 for the 640 x 360 frame) and keep the centre circle
    of diameter 360 -> Ip. Everything outside the field mask or the circle is black.
 
-Image convention: pixel u right, v down, OpenCV BGR (DESIGN.md section 4). The mirror
+Image convention: pixel u right, v down, OpenCV BGR. The mirror
 centre is the frame centre plus ``center_offset_px`` (a calibration of the real camera).
 For a smaller CNN input, Ip is resized (area interpolation) to ``out_px``.
 """

@@ -1,6 +1,6 @@
 """The one camera interface: a grab thread keeping only the newest frame, for asyncio.
 
-:class:`FrameSource` does the generic work (STYLE.md point 3): the grab thread, the newest
+:class:`FrameSource` does the generic work: the grab thread, the newest
 frame with its capture timestamp, the hand-off to coroutines, frame age, reconnect with
 backoff, stats. Backends fill four small hooks:
 

@@ -1,7 +1,7 @@
 """The simulated camera: a render callable, called in the grab thread at the camera rate.
 
 ``render(t_ns)`` returns the BGR image of the world at ``t_ns`` (the daemon passes a closure
-over World + OmniRenderer, issue 5); that ``t_ns`` is the frame's capture time. Rendering
+over World + OmniRenderer); that ``t_ns`` is the frame's capture time. Rendering
 runs in the grab thread like a real camera's capture, never on the event loop.
 
 ``realtime=True`` paces frames at ``fps`` on the clock (a frame that comes due while the

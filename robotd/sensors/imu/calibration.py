@@ -1,4 +1,4 @@
-"""Still-robot gyro bias calibration at start-up (DESIGN.md section 8).
+"""Still-robot gyro bias calibration at start-up (the EKF keeps estimating it).
 
 The robot stands still for ``window_s``; the mean gyro reading per axis is the bias. A
 window is accepted only if the robot really was still: the gyro spread must stay under

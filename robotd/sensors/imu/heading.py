@@ -1,10 +1,10 @@
-"""The gyrocompass heading of seeds/000 eq. 7: θ_f = θ_o − θ_sz.
+"""The gyrocompass heading of Dikairono et al. 2020, eq. 7: θ_f = θ_o − θ_sz.
 
 θ_sz is the paper's integrated gyro z angle, clockwise positive. Which way the chip's z
 axis points on a given robot is config (``imu.z_sign``): θ_sz rate = z_sign · (g_z − b_z),
 with g_z the chip's z rate and b_z its bias (rad/s). With the chip mounted z-up (the
 default, z_sign = −1) a counter-clockwise turn gives g_z > 0 and θ_sz decreases, so θ_f
-grows: counter-clockwise positive, as DESIGN.md section 4 wants.
+grows: counter-clockwise positive, the heading of robotd.kinematics.
 
 θ_o is the offset the heading button sets: the robot is placed along +y_f and the button
 makes θ_f = π/2 there (:meth:`HeadingEstimator.set_offset_for`). Before any press θ_o is

@@ -3,7 +3,7 @@
 Blocking by nature (every call is an I2C transaction): it runs in the IMU thread of
 :class:`robotd.sensors.imu.source.Mpu6050Source`, never on the event loop. The bus is
 injected (``smbus2.SMBus`` on the robot, :class:`robotd.sim.fake_mpu6050.FakeMPU6050` in the
-simulator and the tests; STYLE.md point 1).
+simulator and the tests).
 
 Start-up, in this order (each step is a register write the tests check):
 identity (WHO_AM_I) -> DEVICE_RESET, wait -> SIGNAL_PATH_RESET, wait -> wake with CLKSEL=1

@@ -1,4 +1,4 @@
-"""The MPU6050 register map as data (STYLE.md point 12), after the datasheet's names.
+"""The MPU6050 register map as data (registers, bit fields, ranges), after the datasheet's names.
 
 Source: InvenSense RM-MPU-6000A-00 rev 4.2 (register map) and PS-MPU-6000A-00 rev 3.4
 (product specification). Bit positions are given as masks and shifts beside the register.

@@ -1,6 +1,6 @@
 """The IMU source base: generic delivery of gyro samples to asyncio consumers.
 
-:class:`ImuSource` does the generic work (python-can's ``BusABC`` split, STYLE.md point 3):
+:class:`ImuSource` does the generic work (python-can's ``BusABC`` split):
 bias calibration at start-up, the eq. 7 heading, the queue of timestamped
 :class:`GyroSample` for asyncio consumers, rates, health state and stats. Backends only call
 :meth:`ImuSource._publish` with :class:`ImuReading` batches, from any thread.
