@@ -1,8 +1,9 @@
 """The daemon: one asyncio service wiring sensors, vision, fusion, control and ZeroMQ.
 
-DESIGN.md sections 2, 6 and 7. One process, one loop. What blocks runs elsewhere: the
-camera grab and the I2C reads in their own threads (robotd.sensors), onnxruntime in an
-executor (vision.py), the serial port through the MCU link's transport. The EKF lives on
+One process, one loop (docs/ARCHITECTURE.md draws the data flow and the threads). What
+blocks runs elsewhere: the camera grab and the I2C reads in their own threads
+(robotd.sensors), onnxruntime in an executor (vision.py), the serial port through the MCU
+link's transport. The EKF lives on
 the loop and takes every measurement with its acquisition time; the CNN's result comes
 one inference late and the filter replays it into its history.
 
@@ -175,9 +176,10 @@ class Daemon:
     def _freeze_heap(self) -> None:
         """Move every object made while starting (modules, models, the sim's scene) out of
         the cyclic garbage collector's reach: a full collection walks them all and holds
-        the GIL, every thread stopped, for 76-83 ms in the daemon's process (~81k objects;
-        0.3-1.6 ms frozen: ``gc_full_ms`` of ``python -m robotd.bench.daemon``,
-        docs/STATUS.md), most of the MCU's 200 ms watchdog."""
+        the GIL, every thread stopped, for tens of ms in the daemon's process (16-25 ms
+        measured, against 0.3-0.4 ms frozen: ``gc_full_unfrozen_ms`` and ``gc_full_ms`` of
+        ``python -m robotd.bench.daemon --json``, docs/STATUS.md): several periods of the
+        100 Hz control loop, whose jitter target is 2 ms."""
         gc.collect()
         gc.freeze()
         self._gc_frozen = True
@@ -266,7 +268,7 @@ class Daemon:
         return theta
 
     def _on_task_failure(self, name: str, err: BaseException) -> None:
-        # DESIGN.md 7: the motors stop. The command is kept and motion resumes (from rest)
+        # A failed task stops the motors. The command is kept and motion resumes (from rest)
         # once the task works again, see task_recovered().
         self.motion.hold(name, f"task {name} failed: {err}")
         self._failed_at[name] = time.monotonic_ns()

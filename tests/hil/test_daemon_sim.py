@@ -87,7 +87,8 @@ async def test_without_a_model_health_says_why_and_poses_still_flow(no_model: Da
 async def test_the_start_up_heap_is_out_of_the_collectors_reach_while_serving(tmp_path) -> None:
     """A full cyclic-GC pass stops every thread; the daemon freezes what it built at start
     (tens of thousands of objects: modules, the sim's scene) so passes walk only what is
-    new, and hands it back when it stops (docs/STATUS.md: 76-83 ms -> 0.3-1.6 ms)."""
+    new, and hands it back when it stops (docs/STATUS.md: 16-25 ms -> 0.3-0.4 ms,
+    ``python -m robotd.bench.daemon --json``)."""
     gc.unfreeze()  # whatever an earlier test left frozen is not this daemon's doing
     async with _running(sim_config(f"vision.model={tmp_path / 'absent.onnx'}")) as d:
         assert d.ready.is_set()
@@ -205,7 +206,7 @@ async def test_simulator_in_a_child_process_as_robotd_sim_runs_it(tmp_path: Path
 
 
 async def test_a_lost_camera_holds_the_wheels_and_the_goal_resumes(tmp_path: Path) -> None:
-    """DESIGN.md 7: a failed task stops the motors; the command survives and resumes."""
+    """A failed task stops the motors; the command survives and resumes."""
     # No other robot on the field (as in the markers test): with odometry alone, one that
     # shoves ours moves the truth away from the goal the estimate reaches (a clean-clone
     # run ended 0.26 m short; alone the test passed 4 of 4).
