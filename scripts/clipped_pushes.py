@@ -7,7 +7,7 @@ fake MPU6050 records the true acceleration of every sample beyond 15 g, and the 
 ``_bump`` records each clipped axis and whether the body, the measured part added, moves
 along the reading (where ``fusion.bump_excess_m_s`` would add its prior). For those axes
 it prints the true unmeasured velocity change (m/s) and its RMS: the half-normal prior's
-fitted scale (docs/FUSION.md, session 8: 0.20 m/s from 9 axes in seeds 9001-9016).
+fitted scale (docs/FUSION.md: 0.20 m/s from 9 axes in seeds 9001-9016).
 A research aid, not part of the daemon: it wraps private methods.
 """
 

@@ -1,4 +1,4 @@
-"""Fixtures that keep the tests honest (STYLE.md point 6, after python-zeroconf).
+"""Fixtures that keep the tests honest (after python-zeroconf's).
 
 - Any test that leaves a new thread running fails (a leaked grab thread or reader).
 - Any asyncio test whose event loop is blocked for longer than BLOCKING_LIMIT_S fails:

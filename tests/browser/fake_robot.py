@@ -1,4 +1,4 @@
-"""A faithful stand-in for a robotd daemon on the wire (DESIGN.md section 6), for tests.
+"""A faithful stand-in for a robotd daemon on the wire (robotd/net/messages.schema.json), for tests.
 
 The wire is the real one: poses are built with ``robotd.net.schema.pose_message``, sent
 through ``robotd.net.publisher.Publisher``, commands are validated by

@@ -163,7 +163,7 @@ async def test_markers_alone_publish_poses_that_track_the_truth_while_driving() 
             # can swing from +3 to -3 m/s^2: off by (6/2)·age² beyond what the filter is off
             # between fixes. A drive may hold one short episode over that (up to 3 samples,
             # under 0.25 m): a clean clone's first markers test often shows one at 0.1-0.2 m
-            # with the filter right at every fix, not traced yet (issue 7's note, session 7).
+            # with the filter right at every fix, not traced yet.
             assert len(lagged) >= 10
             over = sorted(((e, a) for e, a in lagged if e > 0.05 + 3.0 * a * a), reverse=True)
             why = f"over the bound: {over} (error m, age s) of {len(lagged)}; physics lag max " + (
@@ -263,7 +263,7 @@ async def test_the_360_camera_from_the_child_process_as_robotd_sim_runs_it(tmp_p
 
 
 async def test_a_lost_360_camera_holds_the_wheels_until_it_delivers_again() -> None:
-    """DESIGN.md 7 for the marker task: it fails, the supervisor restarts it, the motors
+    """Supervision for the marker task: it fails, the supervisor restarts it, the motors
     hold meanwhile, and motion resumes once the 360 camera delivers frames again."""
     from robotd.sensors.camera.base import DeviceGoneError
 

@@ -33,7 +33,7 @@ def test_mount_offset_of_the_wrong_length_is_a_config_error() -> None:
 
 
 def test_camera_offset_follows_the_robot_frame_convention() -> None:
-    # DESIGN.md 4: at θ = 90° the robot frame coincides with the field frame, so a camera
+    # robotd.kinematics: at θ = 90° the robot frame coincides with the field frame, so a camera
     # 0.05 m to the right (x_r) and 0.12 m behind (-y_r) sits at (+0.05, -0.12) in F.
     m = Mount(0.0, 0.05, -0.12)
     x, y, yaw = m.camera_from_robot(1.0, 2.0, math.pi / 2)

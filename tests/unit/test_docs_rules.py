@@ -1,6 +1,6 @@
 """The project's docs say what is true now, stand alone, and name only files that exist.
 
-Checked here for the docs listed in DOCS: no diary ("session 3", "issue 7"), no files
+Checked here for the docs listed in DOCS: no diary (session or issue numbers), no files
 from outside the repository (design notes, the source documents' file names), no path
 of one machine, every repository path they mention exists, and the README's table of
 where things are names every package and top-level directory.

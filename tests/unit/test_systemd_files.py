@@ -1,4 +1,4 @@
-"""The unit file and udev rules say what DESIGN.md section 8 and issue 8 ask, and verify."""
+"""The unit file and udev rules: notify + watchdog, real time, devices allowed not hidden."""
 
 from __future__ import annotations
 

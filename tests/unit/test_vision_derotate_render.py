@@ -1,7 +1,7 @@
 """De-rotation against the real omni renderer: same place, other heading, same picture.
 
 A wrong rotation sign still trains (just badly), so only a geometric test like this one
-catches it (issue 6). Also checks the line mark against the rendered field: it points at
+catches it. Also checks the line mark against the rendered field: it points at
 the far (+y_f) goal.
 """
 
