@@ -1,0 +1,127 @@
+"""The code stands alone: no file from outside the repository, no session or issue history.
+
+Checked over the code, tests, scripts, config examples and build files (the docs have
+their own check, tests/unit/test_docs_rules.py): no "session N", "issue N" or "turn N"
+(history is git's), no design or style note that is not in the repository, no source
+document's file name (cite the paper or the report by title and section), no notes file
+called INTERFACES (point at the module or test that defines the convention).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+SCANNED = (
+    "robotd",
+    "firmware_iface",
+    "tests",
+    "systemd",
+    "scripts",
+    "models",
+    ".ci",
+    "pyproject.toml",
+    "Makefile",
+)
+SKIP_DIRS = frozenset(
+    {"__pycache__", ".mypy_cache", ".pytest_cache", ".ruff_cache", ".hypothesis", "build"}
+)
+FORBIDDEN = {
+    r"\bsessions? \d": "a session number (history is git's)",
+    r"\bissues? \d|\bissue #|\(issue\b": "an issue number (history is git's)",
+    r"\bturns? \d": "a turn number (history is git's)",
+    r"\bDESIGN\.md|\bSTYLE\.md": "a design or style note that is not in the repository",
+    r"\bseeds/|\b00[01]_[0-9a-f]": "a source document's file name (cite its title and section)",
+    r"(?-i:\bINTERFACES\b)": "a notes file that does not exist (name the module or test)",
+}
+PATTERN = re.compile("|".join(f"(?:{p})" for p in FORBIDDEN), re.IGNORECASE)
+# Files that spell the patterns out to check for them.
+EXEMPT = frozenset({"tests/unit/test_no_outside_refs.py", "tests/unit/test_docs_rules.py"})
+# Being edited elsewhere right now; their owners drop each entry once its file is clean
+# (test_pending_files_still_have_hits says when).
+PENDING = frozenset(
+    {
+        "firmware_iface/firmware/src/imu_avr.c",
+        "firmware_iface/messages.py",
+        "robotd/bench/cnn.py",
+        "robotd/bench/fusion.py",
+        "robotd/bench/int8_hybrid.py",
+        "robotd/bench/markers.py",
+        "robotd/bench/net.py",
+        "robotd/bench/peak.py",
+        "robotd/bench/ratios.py",
+        "robotd/bench/sensors.py",
+        "robotd/bench/sim.py",
+        "robotd/bench/variants.py",
+        "robotd/bench/vision.py",
+        "robotd/config/loader.py",
+        "tests/fuzz/corpus/config/robotd_example.toml",
+        "tests/fuzz/corpus/marker_map/report_room.toml",
+    }
+)
+
+
+def _files() -> Iterator[Path]:
+    for name in SCANNED:
+        top = ROOT / name
+        if top.is_file():
+            yield top
+        elif top.is_dir():
+            for path in sorted(top.rglob("*")):
+                dirs = path.relative_to(ROOT).parts[:-1]
+                skipped = SKIP_DIRS.intersection(dirs) or any(d.endswith(".egg-info") for d in dirs)
+                if path.is_file() and not skipped:
+                    yield path
+
+
+def _text(path: Path) -> str | None:
+    """The file as text, or None for a binary file (a NUL byte in its first 8 KiB)."""
+    data = path.read_bytes()
+    if b"\0" in data[:8192]:
+        return None
+    return data.decode("utf-8", errors="replace")
+
+
+def _hits() -> dict[str, list[str]]:
+    """Repository path -> its offending lines as ``path:line: match: why``."""
+    found: dict[str, list[str]] = {}
+    for path in _files():
+        rel = path.relative_to(ROOT).as_posix()
+        text = None if rel in EXEMPT else _text(path)
+        if text is None:
+            continue
+        for number, line in enumerate(text.splitlines(), start=1):
+            for m in PATTERN.finditer(line):
+                why = next(w for p, w in FORBIDDEN.items() if re.fullmatch(p, m.group(0), re.I))
+                found.setdefault(rel, []).append(f"{rel}:{number}: {m.group(0)!r}: {why}")
+    return found
+
+
+def test_no_history_and_no_files_from_outside_the_repository() -> None:
+    bad = [line for rel, lines in sorted(_hits().items()) if rel not in PENDING for line in lines]
+    assert not bad, "\n".join(bad)
+
+
+def test_pending_files_still_have_hits() -> None:
+    clean = sorted(PENDING - set(_hits()))
+    assert not clean, f"clean now, drop them from PENDING: {clean}"
+
+
+def test_the_patterns_catch_what_they_should_and_not_return_0() -> None:
+    caught = [
+        "(issue 7)",
+        "Issue 5's target",
+        "session 8",
+        "see DESIGN.md section 4",
+        "STYLE.md point 2",
+        "seeds/000 eq. 7",
+        "000_168e4e65d4fb2901.txt",
+        "docs/INTERFACES",
+        "turn 3",
+    ]
+    for text in caught:
+        assert PATTERN.search(text), text
+    for text in ("return 0", "return 1.5 * x", "python-can's interfaces", "seeds 9001-9016"):
+        assert not PATTERN.search(text), text
