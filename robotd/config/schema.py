@@ -310,13 +310,6 @@ class FusionSection:
         2, min=0, max=100,
         doc="no line fix while this many CNN fixes in a row disagreed with the filter; 0 = never",
     )  # fmt: skip
-    line_velocity_coupling_slip: float = opt(
-        1.0, min=0.0, max=1.0, doc="gain factor of a line fix on the velocity while slipping"
-    )
-    line_velocity_coupling_grip: float = opt(
-        0.0, min=0.0, max=1.0,
-        doc="... and outside a slip episode (the wheels measure the velocity far better)",
-    )  # fmt: skip
     history_s: float = opt(1.0, min=0.05, max=10.0, doc="replay window for delayed measurements")
     init_sigma_m: float = opt(3.0, min=0.001, doc="position std before any fix")
     init_sigma_deg: float = opt(180.0, min=0.01, doc="heading std before any fix")
@@ -354,12 +347,6 @@ class FusionSection:
     gyro_bias_walk_rad_s_per_sqrt_s: float = opt(
         1.5e-5, min=0.0, doc="gyro bias random walk (MPU6050 ~0.0006 deg/s/sqrt(s))"
     )
-    vision_heading_coupling: float = opt(
-        0.0,
-        min=0.0,
-        max=1.0,
-        doc="share of the gain CNN fixes may apply to heading, gyro bias, turn scale",
-    )
     vision_min_p_local: float = opt(
         0.8, min=0.0, max=1.0, doc="CNN fixes with less mass near the arg-max are not used"
     )
@@ -368,12 +355,6 @@ class FusionSection:
     )
     vision_open_edges: bool = opt(
         True, doc="at the grid's edge a CNN fix says nothing about how far out: one axis only"
-    )
-    # Off: an A/B on 25 seeds was mixed (10805 0.496 -> 0.313 m of max error, but 10807
-    # 0.226 -> 0.408 and 10605 0.248 -> 0.378; docs/FUSION.md "At the edge of the cell grid").
-    vision_edge_truncate: bool = opt(
-        False,
-        doc="at the grid's edge the opened axis is bounded by the carpet (truncated Gaussian)",
     )
     vision_min_sigma_m: float = opt(0.15, min=0.0, doc="floor on a reported vision position std")
     vision_decorrelation_m: float = opt(
@@ -417,18 +398,9 @@ class FusionSection:
     )
     slip_end_samples: int = opt(20, min=1, doc="agreeing odometry samples in a row to end slip")
     slip_max_s: float = opt(6.0, min=0.1, doc="odometry trusted again after this long a slip")
-    push_after_slip_s: float = opt(
-        0.0, min=0.0, doc="while slipping and this long after, a consistent offset is a push"
-    )
     bump_dv_m_s: float = opt(
         1.0, min=0.0, doc="velocity std added per axis by a saturated accelerometer sample"
     )
-    # Off: at 0.2 (the half-normal fit of 9 clipped pushes in 12 simulated matches) an A/B
-    # on 17 seeds was even (2 better, 2 worse by up to 0.12 m of max error; docs/FUSION.md).
-    bump_excess_m_s: float = opt(
-        0.0, min=0.0, max=5.0,
-        doc="scale of the half-normal prior on a clipped axis' unmeasured velocity change; 0 = off",
-    )  # fmt: skip
     traction_window_s: float = opt(
         0.2, min=0.01, max=2.0, doc="traction check window (robotd.fusion.traction)"
     )
@@ -436,22 +408,6 @@ class FusionSection:
         0.35, min=0.0, max=10.0,
         doc="wheels' velocity change beyond the accelerometer's by this: a skid; 0 = off",
     )  # fmt: skip
-    vision_inflation_slip: bool = opt(
-        False, doc="while slipping, inflate R for correlated cell errors as when driving"
-    )
-    vision_velocity_coupling_calm: float = opt(
-        0.0, min=0.0, max=1.0,
-        doc="while slipping, the velocity share once vision_calm_after_s passed without a hit",
-    )  # fmt: skip
-    vision_calm_after_s: float = opt(
-        0.5, min=0.0, max=10.0, doc="seconds after the last hit before the calm coupling applies"
-    )
-    vision_velocity_coupling_slip: float = opt(
-        0.0,
-        min=0.0,
-        max=1.0,
-        doc="while slipping, share of the gain vision fixes may apply to the velocity",
-    )
     bump_accel_m_s2: float = opt(
         40.0, min=1.0, doc="an acceleration over this (no drive makes it) is a hit: slip starts"
     )

@@ -38,7 +38,6 @@ import numpy as np
 import robotd.fusion.model as m
 from robotd.angles import wrap_angle
 from robotd.config.schema import Config
-from robotd.field import field_preset
 from robotd.fusion.engine import (
     ACCEL_STALE_NS,
     GYRO_STALE_NS,
@@ -49,7 +48,6 @@ from robotd.fusion.engine import (
     _mahalanobis2,
 )
 from robotd.fusion.history import Event
-from robotd.fusion.resets import RAIL_UNKNOWN, RAIL_X, RAIL_Y
 from robotd.fusion.slip import RESUME, SKIP
 from robotd.fusion.types import FloatArray, PoseEstimate
 from robotd.fusion.vision import open_at_grid_edge
@@ -74,16 +72,7 @@ class PoseEkf(VisionFixes):
         """A filter for ``cfg.fusion`` with the wheel geometry of ``cfg.drive``."""
         d = cfg.drive
         drive = OmniDrive(d.alpha_deg, l=d.center_to_wheel_m, r=d.wheel_radius_m)
-        ekf = cls(cfg.fusion, drive, gyro_range_dps=cfg.imu.gyro_range_dps)
-        # Where the robot's centre can be: the carpet less the robot's radius (frame F).
-        x0, y0, x1, y1 = field_preset(cfg.field.preset).carpet
-        r = cfg.sim.robot_radius_m
-        ekf.carpet_limits = ((x0 + r, x1 - r), (y0 + r, y1 - r))
-        return ekf
-
-    carpet_limits: tuple[tuple[float, float], tuple[float, float]] | None = None
-    """(x_min, x_max), (y_min, y_max) of the robot's centre (m, frame F), or None (unknown:
-    the one-sided fixes at the grid's edge stay open); set by :meth:`from_config`."""
+        return cls(cfg.fusion, drive, gyro_range_dps=cfg.imu.gyro_range_dps)
 
     # ---------------------------------------------------------------- public inputs
 
@@ -147,7 +136,7 @@ class PoseEkf(VisionFixes):
             accel is not None and self.params.accel_input
             and math.isfinite(accel.ax) and math.isfinite(accel.ay)
         ):  # fmt: skip
-            a = (float(accel.ax), float(accel.ay), _rails(accel))
+            a = (float(accel.ax), float(accel.ay), bool(accel.saturated))
         return self._add("gyro", t_ns, (float(rate_rad_s), h, a))
 
     def update_position(self, t_ns: int, xy: Any, cov2: Any, source: str = "cnn") -> bool:
@@ -172,10 +161,9 @@ class PoseEkf(VisionFixes):
         fix of a frame first); it is refused while the last ``line_fit_disputed_after``
         CNN fixes all disagreed with the filter; within ``line_fit_gate_m`` of the filter
         it passes the gate, further out ``gate_chi2`` decides. While slipping it corrects
-        the velocity too (``line_velocity_coupling_slip``), which is what it is for: a
-        shove the accelerometer clipped leaves a velocity error that the 0.75 m cells see
-        only when the cell changes. With grip the wheels carry the velocity
-        (``line_velocity_coupling_grip``, 0 by default).
+        the velocity too, which is what it is for: a shove the accelerometer clipped leaves
+        a velocity error that the 0.75 m cells see only when the cell changes. With grip
+        the wheels carry the velocity and the fix leaves it alone.
         Returns True when accepted. Raises ValueError for a malformed ``xy``/``cov2``.
         """
         z, r = _position_input(xy, cov2, "line fix")
@@ -206,12 +194,7 @@ class PoseEkf(VisionFixes):
             self.stats.off_grid += 1
             return False
         if e is not None and self.params.vision_open_edges:
-            bounded = self.params.vision_edge_truncate and self.carpet_limits is not None
-            edged = open_at_grid_edge(
-                fix, g, (e.x, e.y),
-                est_var=(float(e.cov3[0, 0]), float(e.cov3[1, 1])) if bounded else None,
-                limits=self.carpet_limits if bounded else None,
-            )  # fmt: skip
+            edged = open_at_grid_edge(fix, g, (e.x, e.y))
             if edged is not fix:
                 self.stats.edge_opened += 1
                 fix = edged
@@ -392,7 +375,7 @@ class PoseEkf(VisionFixes):
             if accel[2]:  # a collision beyond the sensor's range: the velocity is unknown now
                 zero.interrupt()
                 span_s = 0.0 if prev is None else min(ev.t_ns - prev[0], ACCEL_STALE_NS) / 1e9
-                self._bump(accel[0], accel[1], span_s, accel[2])
+                self._bump(accel[0], accel[1], span_s)
                 self._accel_in = (ev.t_ns, 0.0, 0.0)  # the clipped value is no measurement
                 if self._slip.bump(ev.t_ns) and first:
                     self.stats.slip_events += 1
@@ -447,17 +430,3 @@ def _position_input(xy: Any, cov2: Any, what: str) -> tuple[FloatArray, FloatArr
     ):
         raise ValueError(f"{what} needs finite xy (2,) and cov2 (2, 2); got {xy!r}, {cov2!r}")
     return z, 0.5 * (r + r.T)
-
-
-def _rails(accel: Any) -> int:
-    """The accelerometer sample's clipping as :data:`robotd.fusion.resets` rail bits (0: none).
-
-    A sample flagged ``saturated`` without saying which axes (an object with no
-    ``rail_x``/``rail_y``) is :data:`RAIL_UNKNOWN`: a bump, but no axis a lower bound.
-    """
-    bits = (RAIL_X if getattr(accel, "rail_x", False) else 0) | (
-        RAIL_Y if getattr(accel, "rail_y", False) else 0
-    )
-    if not bits and accel.saturated:
-        return RAIL_UNKNOWN
-    return bits

@@ -145,21 +145,19 @@ class EkfEngine:
         self._fixer = CellFixer()
         # Cell-level fixes have errors that repeat along rows and columns; through the
         # position-heading correlation they would steer the heading (and the gyro bias and
-        # turn scale) that the gyro knows far better. Those gain rows are damped.
+        # turn scale) that the gyro knows far better: those gain rows are zero.
         self._vision_damp = np.ones(m.DIM_X)
-        self._vision_damp[[m.TH, m.BIAS, m.CW]] = params.vision_heading_coupling
+        self._vision_damp[[m.TH, m.BIAS, m.CW]] = 0.0
+        # While slipping, cell-level fixes leave the velocity alone (vision_fix._apply_pos).
         self._vision_damp_slip = self._vision_damp.copy()
-        self._vision_damp_slip[[m.U, m.V]] = params.vision_velocity_coupling_slip
-        self._vision_damp_calm = self._vision_damp.copy()
-        self._vision_damp_calm[[m.U, m.V]] = params.vision_velocity_coupling_calm
+        self._vision_damp_slip[[m.U, m.V]] = 0.0
         # Line fixes (robotd.vision.linefit) are precise enough to measure the velocity a
-        # clipped hit left wrong, while slipping; with grip the wheels measure it better,
-        # and a 5 cm fix taken while the velocity is uncertain (odometry late on a loaded
-        # machine) would kick it by tenths of a m/s.
-        self._line_damp_slip = self._vision_damp.copy()
-        self._line_damp_slip[[m.U, m.V]] = params.line_velocity_coupling_slip
-        self._line_damp_grip = self._vision_damp.copy()
-        self._line_damp_grip[[m.U, m.V]] = params.line_velocity_coupling_grip
+        # clipped hit left wrong, while slipping (the vision damping: full velocity rows);
+        # with grip the wheels measure it better, and a 5 cm fix taken while the velocity is
+        # uncertain (odometry late on a loaded machine) would kick it by tenths of a m/s
+        # (coupled always, the markers HIL test failed 3 times in 9: docs/FUSION.md).
+        self._line_damp_slip = self._vision_damp
+        self._line_damp_grip = self._vision_damp_slip
         # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
         # bias-heading correlation it also rewrites the heading as if the new bias had held
         # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.

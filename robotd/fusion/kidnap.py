@@ -134,13 +134,10 @@ class KidnapDetector:
 
     def observe(
         self, t_ns: int, residual_xy: FloatArray, accepted: bool, z_xy: FloatArray | None = None,
-        *, bumped: bool = False, slipping: bool = False,
+        *, slipping: bool = False,
     ) -> KidnapVerdict | None:  # fmt: skip
         """Record one fix: residual (m) at capture time ``t_ns``, the fix itself ``z_xy`` (m).
 
-        ``bumped``: the wheels were just found slipping (a collision, a shove): a moderate
-        consistent offset is then what the odometry's failure predicts, so a push needs no
-        more than a kidnapping does (no span across cells, the ordinary spread).
         ``slipping``: in contact now: ``slip_factor`` times the evidence is needed.
         """
         rx, ry = float(residual_xy[0]), float(residual_xy[1])
@@ -167,7 +164,7 @@ class KidnapDetector:
             return None
         if self._mirror_like(disagreeing, spread):
             return None
-        if math.hypot(*med) < self.shift_m and not bumped:  # a push, not a kidnapping: stricter
+        if math.hypot(*med) < self.shift_m:  # a push, not a kidnapping: stricter
             z = np.asarray([(a, b) for _, _, _, _, a, b in disagreeing])
             span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
             if span < self.min_span_m or spread > self.push_spread_m:

@@ -10,13 +10,6 @@ import robotd.fusion.model as m
 from robotd.fusion.engine import EkfEngine
 from robotd.fusion.history import Event
 
-# Which axes of a saturated accelerometer sample were clipped (bits; robot frame).
-RAIL_X, RAIL_Y = 1, 2
-RAIL_UNKNOWN = 4  # saturated, but which axes is not known: no axis taken as a lower bound
-# Mean of a half-normal of scale 1, and what is left of its variance: E|Z|, 1 - E|Z|².
-HALF_NORMAL_MEAN = math.sqrt(2.0 / math.pi)
-HALF_NORMAL_VAR = 1.0 - 2.0 / math.pi
-
 
 class PoseResets(EkfEngine):
     """The handlers that move or re-seed the pose; see :class:`robotd.fusion.ekf.PoseEkf`."""
@@ -73,34 +66,21 @@ class PoseResets(EkfEngine):
         self._gyro_offset = None
         return True
 
-    def _bump(self, ax: float, ay: float, span_s: float = 0.0, rails: int = 0) -> None:
+    def _bump(self, ax: float, ay: float, span_s: float = 0.0) -> None:
         """A saturated hit along (ax, ay) m/s² (robot frame) over a sample of ``span_s`` s.
 
         The reading at the rail is a lower bound of the acceleration, so its velocity change
-        (a x span) is added first: a robot shoved from rest moves off at least that fast.
-        Along each axis that ``rails`` (RAIL_X | RAIL_Y bits) names clipped, the part the
-        sensor could not measure is ≥ 0 in the reading's direction. When the body, the
-        measured part added, moves along that direction (something drove into it: a push,
-        or a bounce off a robot coming the other way), the excess has no bound the filter
-        knows, and with a half-normal prior of scale ``bump_excess_m_s`` its mean,
-        ``bump_excess_m_s``·√(2/π), is added too and its variance,
-        ``bump_excess_m_s``²·(1 − 2/π), goes to that axis (the clipped value alone
-        under-reads a contact by up to a half, docs/FUSION.md). When it still moves against
-        it (it drove into something not yet stopped), the inelastic stop below bounds it.
-        Then the body cannot go on into the obstacle (an inelastic collision): the velocity
-        component against the hit goes — a robot that drove head-on into a standing one
-        stops rather than bouncing back. What else happened is unknown, so the velocity is
-        widened by ``bump_dv_m_s`` per axis.
+        (a x span) is added first: a robot shoved from rest moves off at least that fast
+        (the part the sensor could not measure is left to the vision fixes: a prior for it
+        was measured and left off, docs/FUSION.md). Then the body cannot go on into the
+        obstacle (an inelastic collision): the velocity component against the hit goes — a
+        robot that drove head-on into a standing one stops rather than bouncing back. What
+        else happened is unknown, so the velocity is widened by ``bump_dv_m_s`` per axis.
         """
         kf, norm = self._kf, math.hypot(ax, ay)
-        excess = self.params.bump_excess_m_s
         if norm > 0:
             kf.x[m.U] += ax * span_s
             kf.x[m.V] += ay * span_s
-            for bit, axis, a in ((RAIL_X, m.U, ax), (RAIL_Y, m.V, ay)):
-                if rails & bit and a * kf.x[axis] > 0.0 and excess > 0.0:
-                    kf.x[axis] += math.copysign(excess * HALF_NORMAL_MEAN, a)
-                    kf.P[axis, axis] += excess**2 * HALF_NORMAL_VAR
             nx, ny = ax / norm, ay / norm
             vn = kf.x[m.U] * nx + kf.x[m.V] * ny
             if vn < 0:

@@ -60,24 +60,14 @@ class SlipMonitor:
         self.since_ns = 0
         self.bad = 0  # odometry samples over the gate in a row (not slipping yet)
         self.agree = 0  # agreeing samples in a row (slipping)
-        self.ended_ns: int | None = None  # when the last episode ended
-        self.hit_ns: int | None = None  # the last hit or bump
 
-    def state(self) -> tuple[bool, int, int, int, int | None, int | None]:
+    def state(self) -> tuple[bool, int, int, int]:
         """The state as a tuple (for snapshots)."""
-        return (self.active, self.since_ns, self.bad, self.agree, self.ended_ns, self.hit_ns)
+        return (self.active, self.since_ns, self.bad, self.agree)
 
-    def restore(self, state: tuple[bool, int, int, int, int | None, int | None]) -> None:
+    def restore(self, state: tuple[bool, int, int, int]) -> None:
         """Back to a :meth:`state` tuple."""
-        self.active, self.since_ns, self.bad, self.agree, self.ended_ns, self.hit_ns = state
-
-    def calm_for(self, t_ns: int) -> float:
-        """Seconds since the last hit or bump at ``t_ns`` (inf if none)."""
-        return float("inf") if self.hit_ns is None else (t_ns - self.hit_ns) / 1e9
-
-    def recent(self, t_ns: int, after_s: float) -> bool:
-        """True while slipping or within ``after_s`` seconds after the last episode ended."""
-        return self.active or (self.ended_ns is not None and t_ns - self.ended_ns < after_s * 1e9)
+        self.active, self.since_ns, self.bad, self.agree = state
 
     def bump(self, t_ns: int) -> bool:
         """A hit or bump (accelerometer) at ``t_ns``; True when it starts an episode."""
@@ -85,7 +75,6 @@ class SlipMonitor:
         if started:
             self.active, self.since_ns = True, t_ns
         self.agree = 0
-        self.hit_ns = t_ns
         return started
 
     def start(self, t_ns: int) -> bool:
@@ -98,7 +87,7 @@ class SlipMonitor:
     def end(self, t_ns: int) -> None:
         """End the episode now (the filter re-initialised its position and velocity)."""
         if self.active:
-            self.active, self.agree, self.bad, self.ended_ns = False, 0, 0, t_ns
+            self.active, self.agree, self.bad = False, 0, 0
 
     def odometry(self, t_ns: int, d2: float, miss_m_s: float, noise_m_s: float) -> str:
         """Decide about one odometry sample at ``t_ns``.
@@ -125,7 +114,7 @@ class SlipMonitor:
             self.agree = 0
         if self.agree >= p.end_samples or (t_ns - self.since_ns) / 1e9 >= p.max_s:
             self.timed_out = self.agree < p.end_samples
-            self.active, self.agree, self.bad, self.ended_ns = False, 0, 0, t_ns
+            self.active, self.agree, self.bad = False, 0, 0
             return RESUME
         return SKIP
 

@@ -20,9 +20,7 @@ the gate's business; ``p_local`` below ``min_p_local`` marks a fix not worth usi
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
@@ -82,16 +80,12 @@ class CellFixer:
 
 # Variance (m²) of a fix along an axis it says nothing about: 10 m std, no pull at all.
 OPEN_AXIS_VAR_M2 = 100.0
-_UNIT = NormalDist()  # the standard normal's pdf and cdf
 
 
 def open_at_grid_edge(
     fix: CellFix,
     grid: Grid,
     est_xy: tuple[float, float],
-    *,
-    est_var: tuple[float, float] | None = None,
-    limits: tuple[tuple[float, float], tuple[float, float]] | None = None,
 ) -> CellFix:
     """The fix with the axes it cannot tell opened, when its cell lies on the grid's edge.
 
@@ -104,13 +98,6 @@ def open_at_grid_edge(
     measurement becomes the estimate itself with OPEN_AXIS_VAR_M2 (no pull, no residual for
     the gate or the kidnap test), and the other axis is fused as before.
 
-    With ``est_var`` (the estimate's variance per axis, m²) and ``limits`` (the lowest and
-    highest the robot's centre can be per axis: the carpet's edge less the robot's radius)
-    the fix says more: the robot is between the outer cell's inner edge and the limit. The
-    estimate's Gaussian truncated to that interval (:func:`truncated_fix`) becomes the
-    measurement: no pull on a confident estimate inside it, the interval's middle for a
-    lost one (10805: an estimate running 0.47 m beyond a robot that stood in the outer
-    column, the axis opened, its velocity wrong).
     """
     col, row = fix.cell % grid.cols, fix.cell // grid.cols
     outer = ((col == 0, col == grid.cols - 1), (row == 0, row == grid.rows - 1))
@@ -119,43 +106,10 @@ def open_at_grid_edge(
     for axis, (low, high) in enumerate(outer):
         beyond = est_xy[axis] - xy[axis]
         if (low and beyond < 0) or (high and beyond > 0):
-            z, var = est_xy[axis], OPEN_AXIS_VAR_M2
-            if est_var is not None and limits is not None:
-                size = (grid.width_m, grid.height_m)[axis]
-                lo, hi = (
-                    (limits[axis][0], grid.cell_m) if low else (size - grid.cell_m, limits[axis][1])
-                )
-                z, var = truncated_fix(est_xy[axis], est_var[axis], lo, hi)
-            xy[axis] = z
+            xy[axis] = est_xy[axis]
             cov[axis, :] = cov[:, axis] = 0.0
-            cov[axis, axis] = var
+            cov[axis, axis] = OPEN_AXIS_VAR_M2
             opened = True
     if not opened:
         return fix
     return CellFix(xy=xy, cov=cov, cell=fix.cell, p_local=fix.p_local)
-
-
-def truncated_fix(mu: float, var: float, lo: float, hi: float) -> tuple[float, float]:
-    """The measurement (z, R) along one axis whose Kalman update turns the estimate
-    N(``mu``, ``var``) into the moments of that Gaussian truncated to [``lo``, ``hi``] (m).
-
-    The constraint "the robot is in this interval" as an update (moment matching, as in
-    Simon's truncated Kalman filter): with (m, v) the truncated mean and variance,
-    R = v·var / (var − v) and z = mu + (m − mu)·(var + R) / var. An estimate the interval
-    barely trims gives (mu, OPEN_AXIS_VAR_M2): no pull. One far outside it is put at the
-    nearer end with the variance of a uniform over a tenth of the interval.
-    """
-    sd = math.sqrt(max(var, 1e-12))
-    a, b = (lo - mu) / sd, (hi - mu) / sd
-    mass = _UNIT.cdf(b) - _UNIT.cdf(a)
-    if mass < 1e-9:  # all of the estimate's mass lies beyond one end
-        end = lo if mu < lo else hi
-        return end, ((hi - lo) / 10.0) ** 2 / 12.0
-    pa, pb = _UNIT.pdf(a), _UNIT.pdf(b)
-    shift = (pa - pb) / mass
-    v = var * max(1.0 + (a * pa - b * pb) / mass - shift * shift, 1e-9)
-    if v >= var * (1.0 - 1e-3):
-        return mu, OPEN_AXIS_VAR_M2
-    r = v * var / (var - v)
-    m_t = mu + sd * shift
-    return mu + (m_t - mu) * (var + r) / var, r

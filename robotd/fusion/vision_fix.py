@@ -34,7 +34,7 @@ class VisionFixes(PoseResets):
         r_rep[1, 1] = max(r_rep[1, 1], floor)
         # The inflation assumes the filter knows how far the robot moved since the last
         # fix; while slipping it does not (a shoved robot moves while its estimate stands).
-        plain = self._slip.active and not p.vision_inflation_slip
+        plain = self._slip.active
         d = np.ones(2) if plain else np.sqrt(self._inflation(source, ev.t_ns))
         r_use = r_rep * (d[:, None] * d[None, :])
         hx = self._kf.x[:2].copy()
@@ -53,11 +53,6 @@ class VisionFixes(PoseResets):
                 # the episode built up each would add tenths of a m/s that nothing
                 # corrects before the episode ends.
                 damp = self._vision_damp_slip
-                if self._slip.calm_for(ev.t_ns) >= p.vision_calm_after_s:
-                    # No hit for a while: the contact is over, the image clear again, and
-                    # the velocity may still carry what a hit beyond the sensor's range
-                    # left unmeasured; consistent fixes may correct it now.
-                    damp = self._vision_damp_calm
             ok, y = self._update(
                 m.H_POS, hx, z, r_use, m.residual_plain, p.gate_chi2, r_gate=r_rep, damp=damp,
             )  # fmt: skip
@@ -75,11 +70,7 @@ class VisionFixes(PoseResets):
         if ev.shift is not None:
             self._shift(ev.shift)
         elif first:
-            after = p.push_after_slip_s
-            bumped = after > 0 and self._slip.recent(ev.t_ns, after)
-            verdict = self._kidnap.observe(
-                ev.t_ns, y, ok, z, bumped=bumped, slipping=self._slip.active
-            )
+            verdict = self._kidnap.observe(ev.t_ns, y, ok, z, slipping=self._slip.active)
             if verdict is not None:
                 self._kidnap.reset()
                 ev.shift = verdict.offset_xy

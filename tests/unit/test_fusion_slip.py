@@ -62,36 +62,23 @@ def _shoved_from_rest(cfg, accel: PlanarAccel) -> PoseEkf:
     return ekf
 
 
-def test_a_push_at_the_rail_adds_the_expected_unmeasured_part_along_the_clipped_axis(
-    cfg,
-) -> None:
-    """Shoved forward from rest, the forward axis clipped, the sideways one measured: the
-    clipped axis gets the rail's 0.785 m/s plus the half-normal prior's mean; the measured
-    axis exactly what it read; and the clipped axis is the less certain one."""
-    excess = 0.2
-    cfg = load_config(env={}, overrides=[f"fusion.bump_excess_m_s={excess}"])
+def test_a_push_at_the_rail_adds_the_measured_lower_bound_only(cfg) -> None:
+    """Shoved forward from rest, the forward axis clipped: the filter adds what the sample
+    measured (the rail's value over the sample), nothing for the part beyond the rail, and
+    widens the velocity by bump_dv_m_s on both axes."""
     ekf = _shoved_from_rest(cfg, PlanarAccel(20.0, 157.0, saturated=True, rail_y=True))
     span = GYRO_NS / 1e9
-    assert ekf.state[4] == pytest.approx(157.0 * span + excess * math.sqrt(2 / math.pi), abs=1e-6)
+    assert ekf.state[4] == pytest.approx(157.0 * span, abs=1e-6)
     assert ekf.state[3] == pytest.approx(20.0 * span, abs=1e-6)
-    extra = ekf.covariance[4, 4] - ekf.covariance[3, 3]
-    assert extra == pytest.approx(excess**2 * (1 - 2 / math.pi), rel=0.05)
-    # the same sample without the axes named (an older source): the lower bound only
-    plain = _shoved_from_rest(cfg, PlanarAccel(20.0, 157.0, saturated=True))
-    assert plain.state[4] == pytest.approx(157.0 * span, abs=1e-6)
-    # and with the prior off (the default), the lower bound only
-    off = load_config(env={}, overrides=["fusion.bump_excess_m_s=0"])
-    assert _shoved_from_rest(off, PlanarAccel(20.0, 157.0, True, False, True)).state[4] == (
-        pytest.approx(157.0 * span, abs=1e-6)
-    )
+    assert ekf.covariance[3, 3] >= cfg.fusion.bump_dv_m_s**2
+    assert ekf.covariance[4, 4] == pytest.approx(ekf.covariance[3, 3], rel=0.05)
 
 
 def test_driving_into_something_adds_no_unmeasured_part() -> None:
     """Driving forward into a standing robot, the backward reading clipped: the robot stops
-    (the inelastic rule), it does not bounce back by the prior's mean. At 0.9 m/s the
-    rail's 0.785 m/s leaves it moving forward, and the prior's 0.16 m/s added anyway would
-    turn that into a bounce the inelastic rule keeps."""
-    ekf = PoseEkf.from_config(load_config(env={}, overrides=["fusion.bump_excess_m_s=0.2"]))
+    (the inelastic rule), it does not bounce back: at 0.9 m/s the rail's 0.785 m/s leaves
+    it moving forward, and the rule takes away what remains against the hit."""
+    ekf = PoseEkf.from_config(load_config(env={}, overrides=[]))
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
     k = _drive(ekf, 1, 400, 0.9, PlanarAccel(0.0, 0.0))
     _drive(ekf, k, 1, 0.9, PlanarAccel(0.0, -157.0, saturated=True, rail_y=True))
@@ -185,7 +172,7 @@ def test_imu_source_delivers_the_planar_accel_and_flags_a_hit() -> None:
     assert b.accel.saturated and b.accel.ay < -30.0
 
 
-def test_after_a_bump_a_one_cell_offset_streak_is_a_push_but_outliers_are_not() -> None:
+def test_a_one_cell_offset_streak_is_no_push_and_outliers_are_none() -> None:
     from robotd.fusion.kidnap import KidnapDetector
 
     ms = 1_000_000
@@ -196,20 +183,17 @@ def test_after_a_bump_a_one_cell_offset_streak_is_a_push_but_outliers_are_not() 
             shift_m=1.0,
         )  # fmt: skip
 
-    # 0.6 m off from fixes of one cell: without a bump a possible wrong-cell streak...
-    quiet, bumped = det(), det()
+    # 0.6 m off from fixes of one cell: a possible wrong-cell streak, not a push (a push
+    # must span cells: KidnapDetector.min_span_m).
+    quiet = det()
     fix, off = np.array([1.125, 2.0]), np.array([0.6, 0.05])
     assert all(quiet.observe(k * 80 * ms, off, True, fix) is None for k in range(20))
-    # ...after one, what the slipping wheels predict: a push within min_rejects fixes.
-    out = [bumped.observe(k * 80 * ms, off, True, fix, bumped=True) for k in range(6)]
-    assert out[:5] == [None] * 5 and out[5] is not None
-    assert out[5].offset_xy == pytest.approx((0.6, 0.05))
-    # Scattered wrong cells stay outliers, bump or not.
+    # Scattered wrong cells stay outliers.
     scattered, rng = det(), np.random.default_rng(3)
     for k in range(100):
         r = rng.uniform(-3, 3, 2) if k % 3 == 0 else rng.normal(0, 0.1, 2)
         ok = k % 3 != 0
-        assert scattered.observe(k * 80 * ms, r, ok, rng.uniform(0, 6, 2), bumped=True) is None
+        assert scattered.observe(k * 80 * ms, r, ok, rng.uniform(0, 6, 2)) is None
 
 
 def test_a_single_wrong_cell_is_refused_even_while_slipping(cfg) -> None:

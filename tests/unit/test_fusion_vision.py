@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -11,7 +9,7 @@ from robotd.config import load_config
 from robotd.config.schema import Config
 from robotd.field import CELL_M, Grid
 from robotd.fusion import PoseEkf
-from robotd.fusion.vision import OPEN_AXIS_VAR_M2, CellFixer, open_at_grid_edge, truncated_fix
+from robotd.fusion.vision import OPEN_AXIS_VAR_M2, CellFixer, open_at_grid_edge
 from robotd.vision.estimate import ProbabilityToPosition
 
 GRID = Grid()
@@ -119,46 +117,3 @@ def test_ekf_keeps_a_robot_beyond_the_outer_cells_where_it_is() -> None:
     assert x_old < cx + 0.15  # the old way: dragged towards the cell's centre
     _ekf, x_in, _dy = _edge_run(cx - 0.25, x_sigma=0.3)  # inside the centre: pulled out to it
     assert x_in > cx - 0.15
-
-
-def test_truncated_fix_matches_the_truncated_gaussian_moments() -> None:
-    rng = np.random.default_rng(5)
-    for mu, var, lo, hi in (
-        (6.95, 1.6**2, 6.0, 7.125),
-        (6.5, 0.3**2, 6.0, 7.125),
-        (-0.5, 0.5, -0.375, 0.75),
-    ):
-        z, r = truncated_fix(mu, var, lo, hi)
-        post_var = var * r / (var + r)  # the Kalman update of N(mu, var) by (z, r)
-        post_mu = mu + var / (var + r) * (z - mu)
-        s = rng.normal(mu, math.sqrt(var), 400_000)
-        s = s[(s >= lo) & (s <= hi)]
-        assert post_mu == pytest.approx(float(s.mean()), abs=0.01)
-        assert math.sqrt(post_var) == pytest.approx(float(s.std()), rel=0.03)
-    # a confident estimate inside: no pull; one wholly beyond: put at the end
-    assert truncated_fix(6.5, 0.02**2, 6.0, 7.125) == (6.5, OPEN_AXIS_VAR_M2)
-    z, r = truncated_fix(9.0, 0.01**2, 6.0, 7.125)
-    assert z == 7.125 and r < 0.01
-
-
-def test_a_lost_estimate_at_the_grid_edge_is_held_to_the_carpet() -> None:
-    """A fix of the outer +x cell while the filter, lost along x (std 1.5 m), puts the robot
-    0.45 m beyond the cell's centre (just short of the off-grid cut-off): the carpet bounds it (the interval's middle), where the open
-    axis alone would have left it running."""
-    edge = 4 * GRID.cols + GRID.cols - 1
-    cx, cy = GRID.cell_center(edge)
-    for truncate, near in (("true", True), ("false", False)):
-        ekf = PoseEkf.from_config(
-            load_config(None, overrides=[f"fusion.vision_edge_truncate={truncate}"])
-        )
-        ekf.set_pose(0, cx + 0.45, cy, 0.0)
-        ekf._kf.P[0, 0] = 1.5**2
-        ekf.update_cnn(1_000_000, probs_with({edge: 1.0}))
-        x = ekf.estimate().x
-        assert ekf.carpet_limits is not None
-        lo, hi = GRID.width_m - GRID.cell_m, ekf.carpet_limits[0][1]
-        if near:
-            assert lo < x < cx + 0.45 - 0.1  # pulled into the interval, towards its middle
-            assert x == pytest.approx((lo + hi) / 2, abs=0.1)
-        else:
-            assert x == pytest.approx(cx + 0.45, abs=0.01)
