@@ -86,8 +86,8 @@ FLOODER_START_S: Final = 60.0
 COST_REPEATS: Final = 200  # server cost per request kind: calls timed (median)
 # The simulator (the camera's frames) at nice 10, not SCHED_IDLE as in daemon.realtime: a
 # flood keeps the event loop ~80-95 % busy, and with the machine's other core taken (a
-# shared host) a SCHED_IDLE simulator rendered 1-6 frames/s in the flood windows against
-# 20-30 without, so the daemon had almost no vision work while flooded and the two
+# shared host) a SCHED_IDLE simulator rendered 0.4-7 frames/s in the flood windows against
+# 19-30 without, so the daemon had almost no vision work while flooded and the two
 # conditions were not alike. On the robot the camera is hardware and delivers 30 fps.
 SIM_SCHED: Final = "nice"
 MALFORMED: Final[tuple[tuple[str, bytes], ...]] = (
@@ -221,6 +221,7 @@ def run_flooder(
             if cmd == "quit":
                 return
             if cmd == "on" and not flooding:
+                receive(_FloodCounts())  # late replies to a burst that timed out its drain
                 flooding, counts = True, _FloodCounts()
             elif cmd == "off" and flooding:
                 flooding = False
@@ -229,7 +230,7 @@ def run_flooder(
                     if sock.poll(50, zmq.POLLIN):
                         inflight -= receive(counts)
                 emit(counts.report(lost=inflight))
-                inflight = 0  # replies that come later are read (and ignored) next burst
+                inflight = 0  # replies that come later are dropped when the next burst starts
             if not flooding:
                 continue
             while inflight < window:

@@ -90,7 +90,7 @@ async def test_a_short_flood_run_reports_both_conditions() -> None:
     cfg = flood.flood_config("vision.method=none", "camera.fps=10", "imu.bias_calibration_s=0.5",
                        "log.level=WARNING")  # fmt: skip
     run = flood._flood_run(
-        cfg, warmup_s=0.5, segment_s=1.0, settle_s=0.2, pattern=("off", "on", "off"),
+        cfg, warmup_s=0.5, segment_s=1.5, settle_s=0.2, pattern=("off", "on", "off"),
         window=WINDOW, flooder_sched="normal", cost_repeats=3,
     )  # fmt: skip
     out = await within(run, 240.0)
