@@ -4,7 +4,8 @@
     .venv/bin/python scripts/fuzz_long.py TARGET --runs 1000000 [--seed 1] [--timeout 10]
 
 Runs ``python -m tests.fuzz.harness TARGET -runs=N`` on a copy of the committed seed corpus
-(in ``build/fuzz/long/TARGET/corpus``; crash inputs go to ``build/fuzz/long/TARGET/``),
+(in ``build/fuzz/long/TARGET/corpus``, without the seeds of KNOWN_CRASHES; crash inputs go
+to ``build/fuzz/long/TARGET/``),
 keeps libFuzzer's log beside them, and prints what libFuzzer's final statistics say:
 inputs executed, exec/s, coverage (edges, features), corpus size, new units, peak RSS,
 the crash/timeout input if there was one, the wall time and the exact command. libFuzzer
@@ -27,6 +28,8 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 CORPUS = REPO / "tests" / "fuzz" / "corpus"
+sys.path.insert(0, str(REPO))
+from tests.fuzz.targets import KNOWN_CRASHES  # noqa: E402  (after the path it needs)
 
 _STAT = re.compile(r"^stat::(\w+):\s+(\d+)", re.M)
 _PROGRESS = re.compile(
@@ -64,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out / args.target
     shutil.rmtree(out, ignore_errors=True)
     corpus = out / "corpus"
-    shutil.copytree(CORPUS / args.target, corpus)
+    known = [seed for (t, seed) in KNOWN_CRASHES if t == args.target]
+    shutil.copytree(CORPUS / args.target, corpus, ignore=lambda _d, _names: known)
     cmd = [
         sys.executable,
         "-m",

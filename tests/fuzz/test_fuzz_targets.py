@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.fuzz.targets import TARGETS
+from tests.fuzz.targets import KNOWN_CRASHES, TARGETS
 
 REPO = Path(__file__).resolve().parents[2]
 CORPUS = REPO / "tests" / "fuzz" / "corpus"
@@ -28,16 +28,6 @@ BUILD = REPO / "build" / "fuzz"
 FUZZ_S = int(os.environ.get("ROBOTD_FUZZ_S", "30"))
 HANG_S = 10  # one input running this long is a hang (libFuzzer -timeout)
 STARTUP_S = 120  # imports and instrumentation, on a loaded machine; beyond FUZZ_S
-
-# Crashes in parsers this change does not own, reported and not yet fixed: (target, seed
-# file) -> reason. The replay of each is a strict xfail (it turns into a failure once the
-# parser is fixed: delete the entry then), and a fuzz run whose crash traceback shows one
-# of these reasons is an xfail too; any other crash fails.
-KNOWN_CRASHES: dict[tuple[str, str], str] = {
-    ("monitor", "pose_huge_int.json"): "OverflowError: int too large to convert to float",
-    ("monitor", "pose_cov_huge_int.json"): "OverflowError: int too large to convert to float",
-    ("monitor", "pose_extra_nan.json"): "ValueError: Out of range float values are not JSON",
-}
 
 
 def _seed_files() -> list[Path]:
@@ -114,6 +104,7 @@ def test_fuzz_target(name: str) -> None:
         assert "stat::number_of_executed_units" in proc.stdout, proc.stdout[-2000:]
         return
     traceback = _python_traceback(proc.stdout)
+    # A known crash found again (KNOWN_CRASHES in targets.py) is an xfail; any other fails.
     known = {r for (t, _), r in KNOWN_CRASHES.items() if t == name}
     if found and any(reason in traceback for reason in known):
         pytest.xfail(f"a known, reported crash ({found[0]}): {sorted(known)}")
