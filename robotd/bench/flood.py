@@ -552,7 +552,6 @@ async def request_costs(daemon: Daemon, repeats: int = COST_REPEATS) -> dict[str
     ZeroMQ. Holds the event loop for the whole measurement (run it after the windows)."""
     import statistics
 
-    from robotd.net.schema import encode
 
     cmd = daemon.cmd
     assert cmd is not None
@@ -561,7 +560,7 @@ async def request_costs(daemon: Daemon, repeats: int = COST_REPEATS) -> dict[str
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            encode(await cmd.handle_request([payload]))
+            await cmd.handle_request([payload])
             times.append((time.perf_counter() - t0) * 1e6)
         out[kind] = statistics.median(times)
         await asyncio.sleep(0)

@@ -470,6 +470,10 @@ class NetSection:
     health_rate_hz: float = opt(
         const.HEALTH_RATE_HZ, min=0.1, max=100.0, doc="health messages per second"
     )
+    command_serving_share: float = opt(
+        0.3, min=0.05, max=1.0,
+        doc="most of the event loop's time command requests may take (a flood is slowed to it)",
+    )  # fmt: skip
     # Security (robotd/net/security.py, docs/SECURITY.md): a cmd_endpoint the network can
     # reach needs both keys, else the daemon refuses to start.
     cmd_curve_key: str = opt(

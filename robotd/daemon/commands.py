@@ -17,12 +17,17 @@ if TYPE_CHECKING:
     from robotd.daemon.service import Daemon
 
 
+HISTORY_MAX = 10_000
+
+
 class CommandHandler:
     """Dispatches validated commands to the daemon's parts."""
 
     def __init__(self, daemon: Daemon) -> None:
         self.daemon = daemon
-        self.history: list[str] = []  # names of the commands carried out, for tests
+        # Names of the commands carried out (for tests and post-mortems), the newest
+        # HISTORY_MAX: a flood of valid commands must not grow memory without bound.
+        self.history: list[str] = []
 
     async def handle(self, command: Command) -> dict[str, Any]:
         """Carry out ``command``; returns the reply's extra fields."""
@@ -31,6 +36,8 @@ class CommandHandler:
             raise CommandError(f"no handler for {command.name}")
         fields: dict[str, Any] = method(**command.args)
         self.history.append(command.name)
+        if len(self.history) > 2 * HISTORY_MAX:
+            del self.history[:-HISTORY_MAX]
         return fields
 
     def _cmd_status(self) -> dict[str, Any]:

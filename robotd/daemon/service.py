@@ -69,6 +69,10 @@ PIPELINE_STALL_S: Final = 1.0
 # Python's GIL hand-off interval (default 5 ms) bounds how long a busy sensor thread can
 # hold the loop thread off; 1 ms keeps the 100 Hz control loop inside its jitter budget.
 GIL_SWITCH_INTERVAL_S: Final = 0.001
+# The longest a command request holds the loop (a `status` reply: ~0.6 ms measured in a
+# flood, benchmarks/RESULTS.md "daemon.command_flood"), with room for a GIL hand-off: a
+# control tick due sooner than this runs before the request.
+COMMAND_WORK_S: Final = 0.0015
 # The heading button says nothing about position: a variance this wide leaves x, y alone.
 HEADING_ONLY_XY_VAR_M2: Final = 1e4
 HEADING_BUTTON_VAR_RAD2: Final = math.radians(1.0) ** 2  # the robot is placed by eye
@@ -142,6 +146,9 @@ class Daemon:
                 context=self._ctx,
                 # loopback only, or CURVE with authorised clients (docs/SECURITY.md)
                 security=CommandSecurity.from_config(self.cfg.net),
+                # a control tick due within one request's work runs before the request
+                before_request=lambda: self.motion.loop.clear_ahead(COMMAND_WORK_S),
+                serving_share=self.cfg.net.command_serving_share,
             )
         except Exception:
             self.pub.close()

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import time
 from collections.abc import Awaitable, Callable
 from typing import Any, Final
 
@@ -48,6 +49,41 @@ ZMQ_MAXMSGSIZE_BYTES: Final = 64 * 1024
 LINGER_MS: Final = 0
 
 Handler = Callable[[Command], Awaitable[dict[str, Any]]]
+BeforeRequest = Callable[[], Awaitable[None]]
+BUDGET_WINDOW_S: Final = 0.01  # one control period at 100 Hz
+
+
+class ServingBudget:
+    """At most ``share`` of each BUDGET_WINDOW_S window spent serving requests.
+
+    A flood keeps the event-loop thread busy request after request; even with a tick
+    allowed ahead of each request, a thread that never idles keeps handing the GIL to the
+    daemon's other threads and the ticks wait for it (benchmarks/RESULTS.md,
+    "daemon.command_flood"). Past its share in a window the server sleeps to the window's
+    end: a flood is served at a bounded rate (the base station sends a few commands a
+    second), and the rest of the loop keeps the remainder.
+    """
+
+    def __init__(self, share: float, window_s: float = BUDGET_WINDOW_S) -> None:
+        if not 0.0 < share <= 1.0:
+            raise ValueError(f"serving share must be in (0, 1], got {share!r}")
+        self.share = share
+        self.window_s = window_s
+        self._window_start = 0.0
+        self._spent_s = 0.0
+        self.pauses = 0  # times the server slept for the rest of a window
+
+    def spent(self, now_s: float, busy_s: float) -> None:
+        """Count ``busy_s`` seconds of serving that ended at ``now_s`` (monotonic s)."""
+        if now_s - self._window_start >= self.window_s:
+            self._window_start, self._spent_s = now_s, 0.0
+        self._spent_s += busy_s
+
+    def pause_s(self, now_s: float) -> float:
+        """How long to sleep before the next request (0: go on)."""
+        if self.share >= 1.0 or self._spent_s < self.share * self.window_s:
+            return 0.0
+        return max(0.0, self._window_start + self.window_s - now_s)
 
 
 class CommandServer(ClosingContext):
@@ -55,6 +91,10 @@ class CommandServer(ClosingContext):
 
     ``handler(command)`` returns the reply's extra fields (``ok`` is added); it raises
     CommandError to refuse. ``limits`` bounds the arguments (config-dependent).
+    ``before_request()`` is awaited before each request is handled: the daemon lets a
+    control tick that is about due run first (a request holds the loop for up to ~0.6 ms,
+    a ``status`` the longest), so a flood of requests cannot push the ticks late.
+    ``serving_share``: the most of the loop's time requests may take (ServingBudget).
     Raises ConfigError when the endpoint cannot be bound.
     """
 
@@ -66,8 +106,12 @@ class CommandServer(ClosingContext):
         limits: CommandLimits | None = None,
         context: zmq.asyncio.Context | None = None,
         security: CommandSecurity | None = None,
+        before_request: BeforeRequest | None = None,
+        serving_share: float = 1.0,
     ) -> None:
         self._handler = handler
+        self._before_request = before_request
+        self.budget = ServingBudget(serving_share)
         self._limits = limits or CommandLimits()
         self._ctx = context or zmq.asyncio.Context.instance()
         # Who may command the robot (security.py): by default loopback only; a network
@@ -101,9 +145,10 @@ class CommandServer(ClosingContext):
     async def serve(self) -> None:
         """Answer requests forever (cancel the task to stop).
 
-        Yields to the loop after every request: zmq.asyncio hands out queued messages
-        without suspending, so a client that pipelines thousands of requests would
-        otherwise hold the loop (and the 100 Hz control loop) for the whole backlog.
+        Yields to the loop after every request, and sleeps out the rest of a window once
+        the serving budget is spent: zmq.asyncio hands out queued messages without
+        suspending, so a client that pipelines thousands of requests would otherwise hold
+        the loop (and the 100 Hz control loop) for the whole backlog.
         A spurious EAGAIN on receive (the socket's fd woke for a peer that then failed
         its handshake, e.g. raw TCP garbage) is not a failure: nothing was received.
         """
@@ -119,6 +164,9 @@ class CommandServer(ClosingContext):
                 self.bad_envelopes += 1  # not a REQ peer: nobody to answer
                 await asyncio.sleep(0)
                 continue
+            if self._before_request is not None:
+                await self._before_request()
+            t0 = time.monotonic()
             reply = await self._reply_to(parts)
             try:
                 # ROUTER never blocks: a reply to a peer that is gone (or not reading) is
@@ -127,7 +175,12 @@ class CommandServer(ClosingContext):
             except zmq.ZMQError as err:  # e.g. a routing id that libzmq no longer knows
                 self.send_failures += 1
                 log.warning("reply to a command peer not sent: %s", err)
-            await asyncio.sleep(0)
+            now = time.monotonic()
+            self.budget.spent(now, now - t0)
+            pause_s = self.budget.pause_s(now)
+            if pause_s > 0.0:
+                self.budget.pauses += 1
+            await asyncio.sleep(pause_s)
 
     async def _reply_to(self, parts: list[bytes]) -> bytes:
         """The encoded reply to one request, whatever it was: nothing a peer sends may end
@@ -135,7 +188,7 @@ class CommandServer(ClosingContext):
         unanswered). :meth:`handle_request` already catches what parsing, validation and
         the handler raise; this is the net under it, counted so that a test sees it."""
         try:
-            return encode(await self.handle_request(parts))
+            return await self.handle_request(parts)
         except asyncio.CancelledError:
             raise
         except Exception as err:
@@ -143,40 +196,43 @@ class CommandServer(ClosingContext):
             log.exception("command request could not be handled")
             return encode(error_reply(f"internal error: {type(err).__name__}"))
 
-    async def handle_request(self, parts: list[bytes]) -> dict[str, Any]:
-        """The reply to one request (its frames as received); never raises but on cancel."""
+    async def handle_request(self, parts: list[bytes]) -> bytes:
+        """The encoded reply to one request (its frames as received); never raises but on
+        cancel. Each reply is encoded once (a ``status`` reply is ~2 kB of JSON)."""
         if len(parts) != 1:
             total = sum(len(p) for p in parts)
             self.refused += 1
             if total > MAX_COMMAND_BYTES:
-                return error_reply(f"command is {total} bytes; the limit is {MAX_COMMAND_BYTES}")
-            return error_reply(f"command must be one frame of JSON, got {len(parts)} frames")
+                return encode(
+                    error_reply(f"command is {total} bytes; the limit is {MAX_COMMAND_BYTES}")
+                )
+            return encode(
+                error_reply(f"command must be one frame of JSON, got {len(parts)} frames")
+            )
         try:
             command = parse_command(parts[0], self._limits)
         except CommandError as err:
             self.refused += 1
-            return error_reply(str(err))
+            return encode(error_reply(str(err)))
         try:
             fields = await self._handler(command)
         except CommandError as err:
             self.refused += 1
-            return error_reply(f"{command.name}: {err}")
+            return encode(error_reply(f"{command.name}: {err}"))
         except asyncio.CancelledError:
             raise
         except Exception as err:  # a bug in a handler must not take the socket down
             log.exception("command %s failed inside the daemon", command.name)
             self.refused += 1
             self.internal_errors += 1
-            return error_reply(f"{command.name}: internal error: {err!r}")
+            return encode(error_reply(f"{command.name}: internal error: {err!r}"))
         self.served += 1
-        reply = ok_reply(**fields)
         try:
-            encode(reply)
+            return encode(ok_reply(**fields))
         except (TypeError, ValueError) as err:
             log.error("reply to %s is not JSON-serialisable: %s", command.name, err)
             self.internal_errors += 1
-            return error_reply(f"{command.name}: internal error: reply not serialisable")
-        return reply
+            return encode(error_reply(f"{command.name}: internal error: reply not serialisable"))
 
     def close(self) -> None:
         """Close the socket and stop its authenticator (idempotent)."""

@@ -239,3 +239,18 @@ async def test_a_pipelining_peer_cannot_starve_another_peers_command(server, ctx
                 await asyncio.sleep(0)
     flooder.close(linger=0)
     assert got == FLOOD
+
+
+def test_the_serving_budget_sleeps_out_a_window_once_its_share_is_spent() -> None:
+    from robotd.net.commands import ServingBudget
+
+    budget = ServingBudget(0.3, window_s=0.01)
+    budget.spent(100.0, 0.002)
+    assert budget.pause_s(100.0) == 0.0  # 2 of the window's 3 ms
+    budget.spent(100.002, 0.0015)
+    assert budget.pause_s(100.0035) == pytest.approx(0.0065)  # spent: sleep to 100.01
+    budget.spent(100.011, 0.0001)  # a new window
+    assert budget.pause_s(100.011) == 0.0
+    assert ServingBudget(1.0).pause_s(0.0) == 0.0
+    with pytest.raises(ValueError, match="share"):
+        ServingBudget(0.0)
