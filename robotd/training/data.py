@@ -30,6 +30,7 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from tokenize import TokenError
 from typing import Any, Final, Protocol
 
 import cv2
@@ -286,8 +287,12 @@ def _read_member(
                 shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
             else:
                 raise NpzError(f"unsupported .npy format version {version}")
-        except (ValueError, SyntaxError, TypeError) as err:
-            raise NpzError(f"{path}: {key} is not a .npy array ({err})") from None
+        # numpy's header parser tokenizes and literal_evals the header text: an unclosed
+        # bracket raises tokenize.TokenError, which is no ValueError
+        except (ValueError, SyntaxError, TypeError, TokenError, MemoryError, RecursionError) as err:
+            raise NpzError(
+                f"{path}: {key} is not a .npy array ({type(err).__name__}: {err})"
+            ) from None
         if dtype.hasobject:
             raise NpzError(f"{path}: {key} holds Python objects (pickle), which are refused")
         if headers_only:

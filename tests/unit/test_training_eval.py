@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+import struct
 import zipfile
 from pathlib import Path
 
@@ -234,6 +235,22 @@ def test_a_header_claiming_terabytes_is_refused_before_allocating(tmp_path: Path
     with pytest.raises(NpzError, match=r"images claims \(1099511627776, 4, 4, 3\)") as info:
         FrameSet.load(path)
     assert str(path) in str(info.value)
+
+
+def test_an_npy_header_with_an_unclosed_bracket_names_the_file(tmp_path: Path) -> None:
+    # tokenize.TokenError (not a ValueError) escaped from numpy's header parser before:
+    # found by the fuzz target "dataset" in its long run.
+    text = b"{'descr': '<f8', 'fortran_order': False, 'shape': (2, }"
+    header = text + b" " * (117 - len(text)) + b"\n"
+    npy = b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header + bytes(16)
+    path = tmp_path / "set.npz"
+    with zipfile.ZipFile(path, "w") as zf:
+        for key, arr in _fields(_small_set()).items():
+            zf.writestr(f"{key}.npy", npy if key == "x" else _npy(arr))
+    for read in (FrameSet.load, FrameSet.count):
+        with pytest.raises(NpzError, match=r"x is not a \.npy array \(TokenError") as info:
+            read(path)
+        assert str(path) in str(info.value)
 
 
 def _npy(arr: np.ndarray) -> bytes:
