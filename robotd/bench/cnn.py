@@ -1,4 +1,4 @@
-"""Benchmark stages: CNN inference settings, model variants, the line mark (issue 11).
+"""Benchmark stages: CNN inference settings, model variants, the line mark.
 
 Beside ``robotd.bench.vision`` (the vision helper's stages: pre-processing, the shipped
 model at the config's threads, the whole ``CnnLocalizer.infer``, the paper's 360 px
@@ -52,7 +52,7 @@ SHIPPED_N: Final = 300
 GAP_N: Final = 100
 FRAME_GAP_S: Final = 0.03  # a 30 fps camera's frame period minus one inference, about
 PAPER_N: Final = 40  # ~15-60 ms each on this machine: 40 calls x 4 settings stays under 10 s
-# The 2-thread stages carry issue 6's p99 <= 10 ms target: enough calls that p99 is not
+# The 2-thread stages carry the 360 px network's p99 <= 10 ms target: enough calls that p99 is not
 # simply the slowest of 40 (~7 ms each, ~5 s for both).
 PAPER_TARGET_N: Final = 300
 

@@ -2,7 +2,7 @@
 
 ``daemon.realtime`` runs :class:`robotd.daemon.Daemon` against the simulated robot in real
 time (camera at 30 fps, the shipped model when it exists) for RUN_S seconds after a
-WARMUP_S warm-up, and reports in its extras, next to the issue's targets:
+WARMUP_S warm-up, and reports in its extras, next to its targets (``TARGETS``):
 
 - ``frame_to_pose_p99_ms``: capture of a frame -> the pose that includes its CNN fix is
   published (target <= 15 ms). In simulation the capture -> daemon part is the simulated
@@ -51,7 +51,7 @@ UNIT_RT_PRIORITY: Final = 10  # systemd/robotd.service CPUSchedulingPriority=
 GC_REPEATS: Final = 5  # full collections timed per variant (median)
 KEEP_ALL: Final = 1_000_000  # latency windows large enough to keep every sample
 # Left out of the daemon's CPU: the camera's grab thread only waits for the simulator
-# process's render here (a real V4L2 grab would decode MJPG in it: see the report).
+# process's render here (a real V4L2 grab would decode MJPG in it).
 SIM_THREADS: Final = ("robotd-camera", "sim-mcu", "robotd-sim-physics")
 TARGETS: Final = {
     "frame_to_pose_p99_ms": ("<=", 15.0),

@@ -1,4 +1,4 @@
-"""Benchmark stages: the pose EKF (issue 7 target: predict + update <= 100 µs).
+"""Benchmark stages: the pose EKF (target: predict + update <= 100 µs).
 
 Each stage times one input as the daemon delivers it, on a filter that has already run
 for a while (history full, so pruning and bookkeeping are included):
@@ -6,7 +6,7 @@ for a while (history full, so pruning and bookkeeping are included):
 - ``fusion.gyro``: one 200 Hz gyro sample: predict 5 ms with it as the turn-rate input
   (the gyro is an input of the motion model, so this is the predict half);
 - ``fusion.odometry``: predict + wheel-odometry update (eq. 4-5 inverse inside): the
-  predict + update the issue's 100 µs target is about;
+  predict + update the 100 µs target is about;
 - ``fusion.cnn_fix``: predict + gated CNN position update, on time;
 - ``fusion.line_fix``: predict + a line-fit position update (robotd.vision.linefit), on time;
 - ``fusion.cnn_fix_late``: a CNN fix captured 100 ms ago: insertion plus the replay of

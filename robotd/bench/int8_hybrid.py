@@ -1,4 +1,4 @@
-"""The ``int8-hybrid`` variant: int8 everywhere except the first convolution (issue 6).
+"""The ``int8-hybrid`` variant: int8 everywhere except the first convolution.
 
 Why this shape, measured with onnxruntime's profiler on the paper's 360x360 network
 (2 threads, AMX/VNNI machine):

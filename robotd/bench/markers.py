@@ -1,4 +1,4 @@
-"""Benchmark stages of the angle-of-arrival marker localizer (issue 9: >= 30 solutions/s).
+"""Benchmark stages of the angle-of-arrival marker localizer (target: >= 30 solutions/s).
 
 All on 2048 x 1024 equirectangular frames of the report's room rendered once in setup
 (rendering is not timed), with the daemon's config (``markers.*``, OpenCV threads

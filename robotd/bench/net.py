@@ -1,4 +1,4 @@
-"""Benchmark stages: the ZeroMQ pose stream on loopback (issue 11), publish -> receive.
+"""Benchmark stages: the ZeroMQ pose stream on loopback, publish -> receive.
 
 The publisher side is the daemon's own :class:`robotd.net.publisher.Publisher` (PUB,
 never blocks, compact JSON of :func:`robotd.net.schema.pose_message`); the receiver is a

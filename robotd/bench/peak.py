@@ -1,4 +1,4 @@
-"""The machine's float32 peak, to judge how well inference uses the CPU (issue 11).
+"""The machine's float32 peak, to judge how well inference uses the CPU.
 
 Two figures, both reported; the ``cnn_*_over_peak*`` ratios (robotd.bench.ratios)
 divide by the *measured* one, ``cnn_paper360_t2_over_theoretical`` by the other:

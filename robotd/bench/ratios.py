@@ -1,4 +1,4 @@
-"""Ratios measured within one run, so that they survive a noisy, shared machine (issue 11).
+"""Ratios measured within one run, so that they survive a noisy, shared machine.
 
 Each ratio is computed only when the stages it needs were measured in this run. Where a
 ratio compares stages of one interleaved group (robotd.bench.core), both sides saw the
@@ -16,7 +16,8 @@ from typing import Any, Final
 
 from robotd.bench.core import Timing
 
-REPORT_MARKER_SOLUTIONS_PER_S: Final = 3.0  # seeds/001: "2.1-3 positions per second"
+# The angle-of-arrival report (robotd.markers): "2.1-3 positions per second"
+REPORT_MARKER_SOLUTIONS_PER_S: Final = 3.0
 SHIPPED_T1: Final = "cnn.ort.shipped.all.t1"
 PAPER_T1: Final = "cnn.ort.paper360.all.t1"
 PAPER_T2: Final = "cnn.ort.paper360.all.t2"
@@ -65,7 +66,7 @@ def compute_ratios(
             if b:
                 put(name, a / b, meaning)
 
-    # --- the issue's four -------------------------------------------------------------
+    # --- daemon overhead, shipped vs paper, markers vs the report, GFLOP/s vs the peak ---
     cnn = "vision.cnn.shipped" if "vision.cnn.shipped" in stages else SHIPPED_T1
     ratio("e2e_over_cnn", E2E, cnn, f"daemon frame->pose p50 / {cnn} p50 (daemon overhead)")
     ratio("e2e_over_cnn_p99", E2E, cnn, f"daemon frame->pose p99 / {cnn} p99", "p99_ms")

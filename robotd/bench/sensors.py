@@ -1,6 +1,6 @@
 """Benchmark stages: the IMU driver's cost per sample and frames from source to event loop.
 
-IMU (issue 4: "IMU cost per sample, driver against the fake"), in simulated time so only
+IMU (the cost per sample, the driver against the fake), in simulated time so only
 CPU is measured, one 200 Hz sample per call:
 
 - ``sensors.imu_fifo_sample``: driver poll in FIFO mode (INT_STATUS, FIFO_COUNT, 14-byte
@@ -13,8 +13,8 @@ CPU is measured, one 200 Hz sample per call:
   per call on an event loop (``per_s`` is the delivered rate); extra ``age_*_ms`` is how old
   a sample is when the coroutine gets it (now − t_ns: DLPF delay + FIFO wait + hand-off).
 
-Camera (issue 4: "frame latency from source to event loop for the file and simulated
-sources"): each call releases the grab thread for one frame (decode from a 640x360 MJPG
+Camera (frame latency from source to event loop, for the file and the simulated
+sources): each call releases the grab thread for one frame (decode from a 640x360 MJPG
 video, or a render callable copying a 640x360 image) and awaits it on an event loop, so the
 call time is grab + hand-off + loop wake-up; extra ``handoff_*_ms`` is from the frame's
 capture stamp to the coroutine.

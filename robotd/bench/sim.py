@@ -1,6 +1,6 @@
 """Benchmark stages: the simulator (omni renderer, world step, dataset frame encode).
 
-Issue 5's target: >= 200 omni frames per second at 640x360 on the 2-core dev machine
+The target: >= 200 omni frames per second at 640x360 on the 2-core dev machine
 (the `sim.omni_render` stage, randomized frames with three robots and the ball).
 """
 

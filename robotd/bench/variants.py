@@ -1,4 +1,4 @@
-"""Faster variants of a localization model: int8 (static, dynamic) and fp16 (issue 11).
+"""Faster variants of a localization model: int8 (static, dynamic) and fp16.
 
 Each variant is a plain ONNX file with the same inputs, outputs and ``robotd`` metadata
 as its source (the run time loads it like any model), plus a ``variant`` entry in the

@@ -1,4 +1,4 @@
-"""Benchmark stages of the CNN localizer (issue 6: p99 <= 10 ms for the 360x360 network).
+"""Benchmark stages of the CNN localizer (target: p99 <= 10 ms for the 360x360 network).
 
 * ``vision.preprocess``: paper 3.1 on a rendered 640x360 frame -> the shipped model's input;
 * ``vision.compass``: the field-line compass (robotd.vision.compass) on the same frame;
