@@ -258,7 +258,7 @@ class PoseEkf(VisionFixes):
             dt = max(0.0, (t_ns - snap.t_ns) / 1e9)
             gyro_in, wheel_in, accel_in = snap.aux[4], snap.aux[5], snap.aux[7]
             rate, is_gyro = self._rate_input(snap.t_ns, gyro_in, wheel_in, x)
-            acc = self._accel_input(snap.t_ns, accel_in) if snap.aux[8][0] else None
+            acc = self._accel_input(snap.t_ns, accel_in) if snap.aux[8].active else None
             m.propagate(x, dt, rate, is_gyro, f, acc)
             p = f @ p @ f.T + self._process_noise(snap.x, dt, acc is not None)
         vx, vy = m.field_velocity(x)

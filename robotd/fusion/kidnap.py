@@ -44,12 +44,23 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
-_Row = tuple[int, bool, float, float, float, float]  # t_ns, agrees, residual x y, fix x y
+
+
+class _Row(NamedTuple):
+    """One fix observed: capture time, whether it agreed, its residual and the fix (m)."""
+
+    t_ns: int
+    agrees: bool
+    rx: float
+    ry: float
+    zx: float
+    zy: float
 
 
 @dataclass(frozen=True)
@@ -110,7 +121,7 @@ class KidnapDetector:
         if self.mirror_center is None:
             return False
         c = np.asarray(self.mirror_center)
-        rows = [(x, y, a, b) for _, _, x, y, a, b in disagreeing]
+        rows = [(r.rx, r.ry, r.zx, r.zy) for r in disagreeing]
         zr = np.asarray(rows)
         if not np.isfinite(zr).all():
             return False
@@ -126,7 +137,7 @@ class KidnapDetector:
         found, a push), and a local search from it (the line fit) would look in the wrong place."""
         if n <= 0 or len(self._log) < n:
             return False
-        return not any(row[1] for row in list(self._log)[-n:])
+        return not any(row.agrees for row in list(self._log)[-n:])
 
     def reset(self) -> None:
         """Forget the window (after a re-initialisation or ``set_pose``)."""
@@ -143,16 +154,16 @@ class KidnapDetector:
         rx, ry = float(residual_xy[0]), float(residual_xy[1])
         zx, zy = (math.nan, math.nan) if z_xy is None else (float(z_xy[0]), float(z_xy[1]))
         agrees = accepted and max(abs(rx), abs(ry)) < self.min_offset_m
-        self._log.append((t_ns, agrees, rx, ry, zx, zy))
-        newest = max(t_ns, self._log[-1][0])
-        while self._log and self._log[0][0] < newest - self.window_ns:
+        self._log.append(_Row(t_ns, agrees, rx, ry, zx, zy))
+        newest = max(t_ns, self._log[-1].t_ns)
+        while self._log and self._log[0].t_ns < newest - self.window_ns:
             self._log.popleft()
         if agrees:
             return None
         factor = self.slip_factor if slipping else 1
         recent = list(self._log)[-self.n_recent * factor :]
-        disagreeing = [row for row in recent if not row[1]]
-        rejected = [(x, y) for _, _, x, y, _, _ in disagreeing]
+        disagreeing = [row for row in recent if not row.agrees]
+        rejected = [(row.rx, row.ry) for row in disagreeing]
         n_rej, n_all = len(rejected), len(recent)
         if n_rej < self.min_rejects * factor:
             return None
@@ -165,7 +176,7 @@ class KidnapDetector:
         if self._mirror_like(disagreeing, spread):
             return None
         if math.hypot(*med) < self.shift_m:  # a push, not a kidnapping: stricter
-            z = np.asarray([(a, b) for _, _, _, _, a, b in disagreeing])
+            z = np.asarray([(row.zx, row.zy) for row in disagreeing])
             span = float(np.nanmax(np.ptp(z, axis=0))) if np.isfinite(z).all() else 0.0
             if span < self.min_span_m or spread > self.push_spread_m:
                 return None

@@ -34,7 +34,7 @@ replay decides exactly as the first pass did):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 UPDATE, SKIP, RESUME = "update", "skip", "resume"
 
@@ -51,43 +51,64 @@ class SlipParams:
     bump_dv_m_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class SlipState:
+    """The slip monitor's state, part of the filter's snapshots."""
+
+    active: bool = False  # in a slip episode
+    since_ns: int = 0  # the episode's start
+    bad: int = 0  # odometry samples over the gate in a row (not slipping yet)
+    agree: int = 0  # agreeing odometry samples in a row (slipping)
+
+
 class SlipMonitor:
-    """The slip state machine; :meth:`state` / :meth:`restore` for the filter's snapshots."""
+    """The slip state machine; :meth:`state` / :meth:`restore` for the filter's snapshots.
+
+    The state is one immutable :class:`SlipState`, replaced when it changes (rarely
+    outside an episode), so a snapshot costs nothing.
+    """
 
     def __init__(self, params: SlipParams) -> None:
         self.params = params
-        self.active = False
-        self.since_ns = 0
-        self.bad = 0  # odometry samples over the gate in a row (not slipping yet)
-        self.agree = 0  # agreeing samples in a row (slipping)
+        self._state = SlipState()
+        self.timed_out = False  # the last odometry() ended the episode by its timeout
 
-    def state(self) -> tuple[bool, int, int, int]:
-        """The state as a tuple (for snapshots)."""
-        return (self.active, self.since_ns, self.bad, self.agree)
+    @property
+    def active(self) -> bool:
+        """True during a slip episode."""
+        return self._state.active
 
-    def restore(self, state: tuple[bool, int, int, int]) -> None:
-        """Back to a :meth:`state` tuple."""
-        self.active, self.since_ns, self.bad, self.agree = state
+    @property
+    def since_ns(self) -> int:
+        """Start of the current (or last) episode."""
+        return self._state.since_ns
+
+    def state(self) -> SlipState:
+        """The state (for snapshots)."""
+        return self._state
+
+    def restore(self, state: SlipState) -> None:
+        """Back to a :meth:`state`."""
+        self._state = state
 
     def bump(self, t_ns: int) -> bool:
         """A hit or bump (accelerometer) at ``t_ns``; True when it starts an episode."""
-        started = not self.active
-        if started:
-            self.active, self.since_ns = True, t_ns
-        self.agree = 0
+        s = self._state
+        started = not s.active
+        self._state = replace(s, active=True, since_ns=t_ns if started else s.since_ns, agree=0)
         return started
 
     def start(self, t_ns: int) -> bool:
         """A skid found by the traction check at ``t_ns``; True when it starts an episode."""
-        started = not self.active
+        started = not self._state.active
         if started:
-            self.active, self.since_ns, self.agree = True, t_ns, 0
+            self._state = replace(self._state, active=True, since_ns=t_ns, agree=0)
         return started
 
     def end(self, t_ns: int) -> None:
         """End the episode now (the filter re-initialised its position and velocity)."""
-        if self.active:
-            self.active, self.agree, self.bad = False, 0, 0
+        if self._state.active:
+            self._state = replace(self._state, active=False, bad=0, agree=0)
 
     def odometry(self, t_ns: int, d2: float, miss_m_s: float, noise_m_s: float) -> str:
         """Decide about one odometry sample at ``t_ns``.
@@ -98,24 +119,23 @@ class SlipMonitor:
         (the episode ended with this sample: use it, after widening the velocity if the
         episode timed out — the caller checks :attr:`timed_out`).
         """
-        p = self.params
+        p, s = self.params, self._state
         self.timed_out = False
-        if not self.active:
+        if not s.active:
             if d2 <= p.chi2:
-                self.bad = 0
+                if s.bad:
+                    self._state = replace(s, bad=0)
                 return UPDATE
-            self.bad += 1
-            if self.bad >= p.start_samples:
-                self.active, self.since_ns, self.agree, self.bad = True, t_ns, 0, 0
+            if s.bad + 1 >= p.start_samples:
+                self._state = SlipState(active=True, since_ns=t_ns, bad=0, agree=0)
+            else:
+                self._state = replace(s, bad=s.bad + 1)
             return SKIP
-        if miss_m_s <= p.agree_m_s + 2.0 * noise_m_s:
-            self.agree += 1
-        else:
-            self.agree = 0
-        if self.agree >= p.end_samples or (t_ns - self.since_ns) / 1e9 >= p.max_s:
-            self.timed_out = self.agree < p.end_samples
-            self.active, self.agree, self.bad = False, 0, 0
+        agree = s.agree + 1 if miss_m_s <= p.agree_m_s + 2.0 * noise_m_s else 0
+        if agree >= p.end_samples or (t_ns - s.since_ns) / 1e9 >= p.max_s:
+            self.timed_out = agree < p.end_samples
+            self._state = replace(s, active=False, bad=0, agree=0)
             return RESUME
+        if agree != s.agree:
+            self._state = replace(s, agree=agree)
         return SKIP
-
-    timed_out = False

@@ -17,19 +17,27 @@ blocked with its wheels spinning shows no drift while the wheels claim their who
 and is never vouched for.
 
 Field frame throughout; m, m/s, ns. :class:`WheelVouch` is part of the filter's
-snapshots (``state`` / ``restore``), so a replay decides as the first pass did.
+snapshots (``state`` / ``restore``, a :class:`VouchState`), so a replay decides as the first
+pass did.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
-# (t_ns, drift x, drift y, wheel claim x, wheel claim y) per accepted fix.
-Entry = tuple[int, float, float, float, float]
-State = tuple[int | None, tuple[Entry, ...], tuple[float, float], tuple[float, float] | None, bool]
+
+class VouchEntry(NamedTuple):
+    """One accepted fix of the episode (a row of the drift fit: a tuple for numpy)."""
+
+    t_ns: int
+    drift_x_m: float  # the fix's residual plus the corrections so far, field frame
+    drift_y_m: float
+    claim_x_m_s: float  # the wheels' claim at the time: their velocity − the filter's
+    claim_y_m_s: float
 
 
 @dataclass(frozen=True)
@@ -42,49 +50,63 @@ class VouchParams:
     max_scatter_m: float = 0.2  # RMS of the fixes about the fitted drift line, at most
 
 
+@dataclass(frozen=True, slots=True)
+class VouchState:
+    """The evidence so far, part of the filter's snapshots."""
+
+    episode_ns: int | None = None  # start of the slip episode the evidence is of
+    entries: tuple[VouchEntry, ...] = ()  # the window's fixes, oldest first
+    correction: tuple[float, float] = (0.0, 0.0)  # the fixes' pulls on the position, m
+    claim: tuple[float, float] | None = None  # wheels − filter velocity, m/s
+    vouched: bool = False
+
+
 class WheelVouch:
-    """See the module docstring."""
+    """See the module docstring. The state is one immutable :class:`VouchState`,
+    replaced when it changes (only during slip episodes)."""
 
     def __init__(self, params: VouchParams) -> None:
         if not (params.min_fixes >= 3 and params.window_s > 0 and params.agree_m_s > 0):
             raise ValueError(f"wheel vouch needs min_fixes >= 3 and positive limits: {params}")
         self.params = params
-        self._episode: int | None = None  # start (ns) of the slip episode the evidence is of
-        self._entries: tuple[Entry, ...] = ()
-        self._correction = (0.0, 0.0)  # the fixes' pulls on the position this episode, m
-        self._claim: tuple[float, float] | None = None  # wheels − filter velocity, m/s
-        self.vouched = False
+        self._state = VouchState()
+
+    @property
+    def vouched(self) -> bool:
+        """True once this episode's fixes vouched for the wheels."""
+        return self._state.vouched
 
     def follow(self, episode_ns: int) -> None:
         """The slip episode that started at ``episode_ns`` is on: evidence of an earlier
         one is forgotten."""
-        if episode_ns != self._episode:
-            self._episode = episode_ns
-            self._entries, self._correction, self._claim = (), (0.0, 0.0), None
-            self.vouched = False
+        if episode_ns != self._state.episode_ns:
+            self._state = VouchState(episode_ns=episode_ns)
 
     def wheels(self, claim_x: float, claim_y: float) -> None:
         """The latest odometry's velocity minus the filter's (field frame, m/s)."""
-        self._claim = (claim_x, claim_y)
+        self._state = replace(self._state, claim=(claim_x, claim_y))
 
     def fix(self, t_ns: int, residual: tuple[float, float], pull: tuple[float, float]) -> bool:
         """An accepted fix at ``t_ns``: its residual before the update and the position
         change the update made (field frame, m). True when the wheels are vouched for."""
-        if self._claim is None:
+        s = self._state
+        if s.claim is None:
             return False
-        cx, cy = self._correction
-        entry = (t_ns, residual[0] + cx, residual[1] + cy, *self._claim)
-        self._correction = (cx + pull[0], cy + pull[1])
+        cx, cy = s.correction
+        entry = VouchEntry(t_ns, residual[0] + cx, residual[1] + cy, *s.claim)
         oldest = t_ns - round(self.params.window_s * 1e9)
-        self._entries = (*(e for e in self._entries if e[0] >= oldest), entry)
-        self.vouched = self.vouched or self._agree()
-        return self.vouched
+        entries = (*(e for e in s.entries if e.t_ns >= oldest), entry)
+        vouched = s.vouched or self._agree(entries)
+        self._state = replace(
+            s, entries=entries, correction=(cx + pull[0], cy + pull[1]), vouched=vouched
+        )
+        return vouched
 
-    def _agree(self) -> bool:
+    def _agree(self, entries: tuple[VouchEntry, ...]) -> bool:
         p = self.params
-        if len(self._entries) < p.min_fixes:
+        if len(entries) < p.min_fixes:
             return False
-        a = np.asarray(self._entries, dtype=np.float64)
+        a = np.asarray(entries, dtype=np.float64)
         t = (a[:, 0] - a[-1, 0]) / 1e9
         if t[-1] - t[0] < 0.6 * p.window_s:
             return False
@@ -95,10 +117,10 @@ class WheelVouch:
         claim = a[:, 3:5].mean(axis=0)
         return bool(scatter <= p.max_scatter_m and math.hypot(*(rate - claim)) <= p.agree_m_s)
 
-    def state(self) -> State:
+    def state(self) -> VouchState:
         """The state (for snapshots)."""
-        return (self._episode, self._entries, self._correction, self._claim, self.vouched)
+        return self._state
 
-    def restore(self, state: State) -> None:
+    def restore(self, state: VouchState) -> None:
         """Back to a :meth:`state`."""
-        self._episode, self._entries, self._correction, self._claim, self.vouched = state
+        self._state = state

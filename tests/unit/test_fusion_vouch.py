@@ -66,7 +66,7 @@ def test_without_a_wheel_claim_or_in_a_new_episode_the_evidence_starts_over() ->
     assert _episode(vouch, (0.8, 0.0), (0.0, 0.0), (0.8, 0.0), 40) is not None
     saved = vouch.state()
     vouch.follow(5 * MS)  # the next episode
-    assert not vouch.vouched and vouch.state()[1] == ()
+    assert not vouch.vouched and vouch.state().entries == ()
     vouch.restore(saved)
     assert vouch.vouched and vouch.state() == saved
 
