@@ -11,42 +11,29 @@ applied again ("history + replay"). Events older than the window are refused.
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
-import numpy as np
-import numpy.typing as npt
-
-FloatArray = npt.NDArray[np.float64]
+from robotd.fusion.measurements import Measurement
+from robotd.fusion.state import Snapshot
 
 PRUNE_BATCH = 32  # drop expired events in batches: del lst[:k] is O(n)
 
 
-@dataclass
+@dataclass(slots=True)
 class Event:
-    """One measurement or command applied to the filter.
+    """One measurement or command applied to the filter, at its capture time ``t_ns``.
 
-    ``kind`` picks the handler; ``data`` holds its arguments. ``shift`` records a
-    kidnap re-initialisation decided when the event was first applied, so a replay
-    repeats the decision instead of re-running the detector.
+    ``seq`` orders events of the same time (arrival order). ``shift`` records a kidnap
+    re-initialisation decided when a position fix was first applied, so a replay
+    repeats the decision instead of re-running the detector; ``accepted`` is what the
+    first application said.
     """
 
     t_ns: int
     seq: int
-    kind: str
-    data: tuple[Any, ...]
+    measurement: Measurement
     shift: tuple[float, float] | None = None
     accepted: bool = True
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The filter right after an event: state, covariance, time and small bookkeeping."""
-
-    t_ns: int
-    x: FloatArray
-    p: FloatArray
-    aux: tuple[Any, ...] = field(default=())
 
 
 class History:

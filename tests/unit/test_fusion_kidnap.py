@@ -59,10 +59,10 @@ def test_moderate_offset_counts_only_beyond_half_a_cell_and_across_cells() -> No
 def test_ekf_moves_when_kidnapped_but_only_widens_when_pushed() -> None:
     ekf = PoseEkf.from_config(Config())
     ekf.set_pose(0, 2.0, 2.0, 0.0)
-    ekf._shift((0.6, 0.0))  # a push: the estimate stays, its position std grows
+    ekf._resets.shift((0.6, 0.0))  # a push: the estimate stays, its position std grows
     e = ekf.estimate()
     assert (e.x, e.y) == (2.0, 2.0) and e.sigma_xy_m > 0.5
-    ekf._shift((2.0, 1.0))  # a kidnapping: the estimate jumps
+    ekf._resets.shift((2.0, 1.0))  # a kidnapping: the estimate jumps
     e = ekf.estimate()
     assert (e.x, e.y) == pytest.approx((4.0, 3.0)) and e.source == "reinit"
 

@@ -221,7 +221,7 @@ def test_a_side_hit_stops_only_the_motion_into_it(cfg) -> None:
     ekf = PoseEkf.from_config(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
     k = _drive(ekf, 1, 400, 1.0, PlanarAccel(0.0, 0.0))
-    ekf._kf.x[3] = -0.5  # also drifting left (x_r < 0) into something on the left
+    ekf._kalman.x[3] = -0.5  # also drifting left (x_r < 0) into something on the left
     _drive(ekf, k, 1, 1.0, PlanarAccel(39.0, 0.0, saturated=True))  # hit from the left
     u, v = ekf.state[3], ekf.state[4]
     assert u == pytest.approx(0.0, abs=0.02) and v == pytest.approx(1.0, abs=0.05)
@@ -235,9 +235,9 @@ def test_a_kidnap_verdict_while_slipping_keeps_the_velocity_and_the_episode(cfg)
     ekf.set_pose(T0, 3.0, 4.0, math.pi / 2)
     k = _drive(ekf, 1, 200, 0.0, PlanarAccel(0.0, 0.0))
     _drive(ekf, k, 1, 0.0, PlanarAccel(39.0, 0.0, saturated=True))
-    ekf._kf.P[0, 3] = ekf._kf.P[3, 0] = 0.3
+    ekf._kalman.P[0, 3] = ekf._kalman.P[3, 0] = 0.3
     velocity, p_vel = ekf.state[3:5].copy(), ekf.covariance[3:5, 3:5].copy()
-    ekf._shift((2.0, 1.5))  # picked up and put down 2.5 m away
+    ekf._resets.shift((2.0, 1.5))  # picked up and put down 2.5 m away
     p = ekf.covariance
     assert ekf._slip.active
     assert ekf.state[0] == pytest.approx(5.0, abs=0.05) and ekf.state[1] == pytest.approx(

@@ -95,9 +95,9 @@ def _edge_run(
     edge = 4 * GRID.cols + GRID.cols - 1
     _cx, cy = GRID.cell_center(edge)
     ekf.set_pose(0, start_x, cy + 0.2, 0.0)
-    ekf._kf.P[1, 1] = 0.3**2  # unsure along the row, sure along x (unless x_sigma)
+    ekf._kalman.P[1, 1] = 0.3**2  # unsure along the row, sure along x (unless x_sigma)
     if x_sigma is not None:
-        ekf._kf.P[0, 0] = x_sigma**2
+        ekf._kalman.P[0, 0] = x_sigma**2
     for k in range(1, 11):
         for j in range(10):  # the wheels say it stands (100 Hz)
             ekf.update_odometry(k * 100_000_000 - 90_000_000 + j * 10_000_000, 0.0, 0.0, 0.0)

@@ -95,7 +95,7 @@ def _wrong_velocity_episode(vouch_m_s: float) -> tuple[PoseEkf, float]:
         ekf.update_gyro(t, 0.0, None, accel=PlanarAccel(0.0, -157.0, saturated=True) if hit
                         else quiet)  # fmt: skip
         if hit:
-            ekf._kf.x[4] = 0.0  # what the hit left: the filter thinks the robot stopped
+            ekf._kalman.x[4] = 0.0  # what the hit left: the filter thinks the robot stopped
         if k % 2 == 0:
             ekf.update_wheels(t, ekf.drive.wheel_speeds(0.0, 1.0, 0.0, math.pi / 2))
         if k % 16 == 0:
