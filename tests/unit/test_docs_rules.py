@@ -28,6 +28,10 @@ DOCS = (
     "models/README.md",
     "systemd/INSTALL.md",
     "firmware_iface/PROTOCOL.md",
+    "benchmarks/RESULTS.md",
+    "docs/FAULTS.md",
+    "docs/SECURITY.md",
+    "docs/SETTINGS.md",
 )
 FORBIDDEN = {
     r"\bsessions? \d": "a session number (history belongs in git and CHANGELOG.md)",
