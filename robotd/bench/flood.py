@@ -552,7 +552,6 @@ async def request_costs(daemon: Daemon, repeats: int = COST_REPEATS) -> dict[str
     ZeroMQ. Holds the event loop for the whole measurement (run it after the windows)."""
     import statistics
 
-
     cmd = daemon.cmd
     assert cmd is not None
     out: dict[str, float] = {}
