@@ -138,7 +138,7 @@ async def measure_fault(
     """
     await baseline(rig)
     obs = Observed(component)
-    n_health = len(rig.healths)
+    n_health = rig.healths_received
     t_inj = time.monotonic()
     await _call(inject)
     loop_end = t_inj + hold_s
@@ -148,9 +148,9 @@ async def measure_fault(
     t_clear = time.monotonic()
     await _call(clear)
     deadline = t_clear + resume_wait_s
-    n_clear = len(rig.healths)
+    n_clear = rig.healths_received
     while time.monotonic() < deadline:
-        fresh = rig.healths[n_clear:]  # only health published after the clear counts
+        fresh = rig.healths_since(n_clear)  # only health published after the clear counts
         ok = bool(fresh) and fresh[-1]["components"].get(component, {}).get("state") == "ok"
         if ok and (not obs.stopped or rig.moving()):
             obs.resume_s = time.monotonic() - t_clear
@@ -186,7 +186,7 @@ def _sample(rig: DaemonRig, obs: Observed, t_inj: float, n_health: int) -> None:
         obs.went_idle = True
         if obs.stop_reason is None and rig.daemon.motion.stop_reason:
             obs.stop_reason = rig.daemon.motion.stop_reason.split(":")[0]
-    fresh = rig.healths[n_health:]
+    fresh = rig.healths_since(n_health)
     if fresh:
         obs.overall.add(fresh[-1]["state"])
         if not obs.wall_t or obs.wall_t[-1] != fresh[-1]["t"]:

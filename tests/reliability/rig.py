@@ -46,6 +46,7 @@ MOVING_RAD_S = 1.0  # a wheel turning faster than this: the robot is being drive
 STOPPED_RAD_S = 0.05  # every wheel slower than this: the motors are stopped
 SPIN_RAD_S = 0.6  # the commanded turn in place (keeps the robot on the field forever)
 WATCHDOG_USEC = 1_000_000
+HEALTH_KEPT = 200  # health messages the rig keeps (40 s at the rig's 5 Hz)
 
 
 def rig_config(model: Path | None, *extra: str) -> Config:
@@ -106,7 +107,8 @@ class DaemonRig:
     daemon: Daemon
     sim: FreezableSimRobot
     ctx: zmq.asyncio.Context
-    healths: list[dict[str, Any]] = field(default_factory=list)
+    healths: list[dict[str, Any]] = field(default_factory=list)  # the newest HEALTH_KEPT
+    healths_received: int = 0  # all of them, ever (marks for healths_since)
     poses: int = 0
     pose_seqs: deque[int] = field(default_factory=lambda: deque(maxlen=100_000))  # as received
     notes: list[tuple[float, str]] = field(default_factory=list)
@@ -161,6 +163,12 @@ class DaemonRig:
     def stopped(self) -> bool:
         return self.wheels() < STOPPED_RAD_S
 
+    def healths_since(self, mark: int) -> list[dict[str, Any]]:
+        """The health messages received after ``healths_received`` was ``mark`` (at most
+        the newest HEALTH_KEPT: the list is trimmed, so its length is no mark)."""
+        n = self.healths_received - mark
+        return self.healths[-n:] if n > 0 else []
+
     def health(self) -> dict[str, Any]:
         """The newest health message received on the PUB socket."""
         assert self.healths, "no health message received yet"
@@ -214,7 +222,8 @@ async def _listen_health(rig: DaemonRig, endpoint: str) -> None:
                 rig.pose_seqs.append(int(json.loads(payload)["seq"]))
                 continue
             rig.healths.append(json.loads(payload))
-            del rig.healths[:-200]
+            rig.healths_received += 1
+            del rig.healths[:-HEALTH_KEPT]
     finally:
         sub.close(linger=0)
 

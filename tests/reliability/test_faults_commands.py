@@ -76,6 +76,14 @@ async def _replies_in_order(
     return replies
 
 
+MIN_HOLD_S = 1.0  # long enough for several health messages (5 Hz in the rig)
+
+
+def _done_and_observed(jobs: list[Any], out: dict[str, Any]) -> bool:
+    """The burst is over and the row has seen the daemon's health for MIN_HOLD_S."""
+    return bool(jobs) and jobs[-1].done() and time.monotonic() - out["t_inject"] >= MIN_HOLD_S
+
+
 def _overall(obs: Observed) -> str:
     """The ``health`` cell: the daemon's published state throughout."""
     return "all ok" if obs.overall == {"ok"} else "/".join(sorted(obs.overall))
@@ -129,10 +137,11 @@ async def _burst(
         out["history0"] = list(d.commands.history)
         out["refused0"] = d.cmd.refused if d.cmd else 0
         out["poses0"], out["t0"] = rig.poses, time.monotonic()
+        out["t_inject"] = out["t0"]
         jobs.append(asyncio.create_task(fuzz()))
 
     async def clear() -> None:
-        out["replies"] = await within(jobs[0], FUZZ_BUDGET_S)
+        out["replies"] = await within(jobs[-1], FUZZ_BUDGET_S)
         out["span_s"] = time.monotonic() - out["t0"]
         out["poses_hz"] = (rig.poses - out["poses0"]) / out["span_s"]
         out["state1"] = _state(rig)
@@ -141,7 +150,7 @@ async def _burst(
 
     obs, cells = await measure_row(
         rig, row_id, "commands", inject, clear, cells=_burst_cells, hold_s=hold_s,
-        resume_wait_s=3.0, hold_until=lambda: bool(jobs) and jobs[0].done(),
+        resume_wait_s=3.0, hold_until=lambda: _done_and_observed(jobs, out),
     )  # type: ignore[arg-type]  # fmt: skip
     out["cells"] = cells
     return obs, out
@@ -193,17 +202,18 @@ async def _flood_and_stop(rig: DaemonRig) -> tuple[Observed, dict[str, Any]]:
 
     def inject() -> None:
         out["history0"] = list(d.commands.history)
+        out["t_inject"] = time.monotonic()
         jobs.append(asyncio.create_task(flood_then_stop()))
 
     async def clear() -> None:
-        await within(jobs[0], FUZZ_BUDGET_S)
+        await within(jobs[-1], FUZZ_BUDGET_S)
         out["history1"] = list(d.commands.history)
 
     try:
         obs, cells = await measure_row(
             rig, "cmd-flood-stop", "commands", inject, clear, cells=_flood_cells,
             hold_s=FUZZ_BUDGET_S, resume_wait_s=2.0, expect_resume=False,
-            hold_until=lambda: bool(jobs) and jobs[0].done(),
+            hold_until=lambda: _done_and_observed(jobs, out),
         )  # type: ignore[arg-type]  # fmt: skip
     finally:
         flooder.close(linger=0)
