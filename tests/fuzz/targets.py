@@ -118,15 +118,35 @@ def _must_name(err: Exception, what: object) -> None:
 
 
 _scratch: Path | None = None
+_SCRATCH_PREFIX = "robotd-fuzz-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _scratch_dir() -> Path:
-    """One directory for the dataset target's files, in memory where the system has one."""
+    """This process's directory for the dataset target's files, in memory where the system
+    has a tmpfs. libFuzzer ends the process without Python's atexit, so each run first
+    removes the directories of runs that are gone (named by their process id)."""
     global _scratch
     if _scratch is None:
         shm = "/dev/shm"
-        base = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
-        _scratch = Path(tempfile.mkdtemp(prefix="robotd-fuzz-", dir=base))
+        base = Path(
+            shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else tempfile.gettempdir()
+        )
+        for old in base.glob(f"{_SCRATCH_PREFIX}*"):
+            pid = old.name.removeprefix(_SCRATCH_PREFIX)
+            if pid.isdigit() and not _alive(int(pid)):
+                shutil.rmtree(old, ignore_errors=True)
+        _scratch = base / f"{_SCRATCH_PREFIX}{os.getpid()}"
+        _scratch.mkdir(exist_ok=True)
         atexit.register(shutil.rmtree, _scratch, True)
     return _scratch
 
