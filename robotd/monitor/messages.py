@@ -31,15 +31,25 @@ class BadMessageError(RobotdError):
     """A pose, health or reply message does not follow the contract (messages.schema.json)."""
 
 
+def _finite(value: Any, what: str) -> float:
+    """``value`` as a finite float; BadMessageError naming ``what`` otherwise (booleans
+    are not numbers; an integer beyond float range is refused, not an OverflowError)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise BadMessageError(f"{what} must be a number, got {value!r:.80}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise BadMessageError(f"{what} is an integer beyond float range") from None
+    if not math.isfinite(number):
+        raise BadMessageError(f"{what} must be finite, got {value!r}")
+    return number
+
+
 def _number(msg: dict[str, Any], key: str, *, nullable: bool = False) -> float | None:
     value = msg.get(key)
     if value is None and nullable and key in msg:
         return None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise BadMessageError(f"field {key!r} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise BadMessageError(f"field {key!r} must be finite, got {value!r}")
-    return float(value)
+    return _finite(value, f"field {key!r}")
 
 
 def _header(msg: Any, topic: str) -> dict[str, Any]:
@@ -47,7 +57,7 @@ def _header(msg: Any, topic: str) -> dict[str, Any]:
         raise BadMessageError(f"{topic} payload must be a JSON object, got {type(msg).__name__}")
     if msg.get("v") != SCHEMA_VERSION:
         raise BadMessageError(
-            f"{topic} message has schema version v={msg.get('v')!r}; this monitor reads "
+            f"{topic} message has schema version v={msg.get('v')!r:.20}; this monitor reads "
             f"v={SCHEMA_VERSION} (update robotd on the base station or the robot)"
         )
     if not isinstance(msg.get("robot"), str) or not msg["robot"]:
@@ -66,7 +76,8 @@ def decode_json(payload: bytes | str, what: str) -> Any:
 
 
 def check_pose(msg: Any) -> dict[str, Any]:
-    """Validate a ``pose`` message and return it; BadMessageError names the first bad field.
+    """Validate a ``pose`` message and return it (any NaN or infinity in a field the
+    contract does not name as null); BadMessageError names the first bad field.
 
     Units: x, y in m (frame F), theta in rad, vx, vy in m/s, omega in rad/s, t in unix s,
     cov the 3x3 covariance of (x, y, theta) row-major (m², m·rad, rad²).
@@ -74,23 +85,24 @@ def check_pose(msg: Any) -> dict[str, Any]:
     msg = _header(msg, "pose")
     seq = msg.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-        raise BadMessageError(f"field 'seq' must be a non-negative integer, got {seq!r}")
+        raise BadMessageError(f"field 'seq' must be a non-negative integer, got {seq!r:.40}")
     for key in _POSE_FLOATS:
         _number(msg, key)
     cov = msg.get("cov")
     if not isinstance(cov, list) or len(cov) != 9:
-        raise BadMessageError(f"field 'cov' must be a list of 9 numbers, got {cov!r}")
+        raise BadMessageError(f"field 'cov' must be a list of 9 numbers, got {cov!r:.80}")
     for i, c in enumerate(cov):
-        if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
-            raise BadMessageError(f"cov[{i}] must be a finite number, got {c!r}")
+        _finite(c, f"cov[{i}]")
     if not isinstance(msg.get("source"), str):
-        raise BadMessageError(f"field 'source' must be a string, got {msg.get('source')!r}")
+        raise BadMessageError(f"field 'source' must be a string, got {msg.get('source')!r:.40}")
     cell = msg.get("cell")
     if cell is not None and (isinstance(cell, bool) or not isinstance(cell, int)):
-        raise BadMessageError(f"field 'cell' must be an integer or null, got {cell!r}")
+        raise BadMessageError(f"field 'cell' must be an integer or null, got {cell!r:.40}")
     if "cell_p" in msg:
         _number(msg, "cell_p", nullable=True)
-    return msg
+    # Fields the contract does not name are passed on to the page, which cannot read NaN.
+    checked: dict[str, Any] = _finite_or_null(msg)
+    return checked
 
 
 def check_health(msg: Any) -> dict[str, Any]:
@@ -116,9 +128,9 @@ def _finite_or_null(value: Any) -> Any:
 def check_reply(reply: Any) -> dict[str, Any]:
     """A command reply must be ``{"ok": true, ...}`` or ``{"ok": false, "error": str}``."""
     if not isinstance(reply, dict) or not isinstance(reply.get("ok"), bool):
-        raise BadMessageError(f"reply must be a JSON object with a boolean 'ok', got {reply!r}")
+        raise BadMessageError(f"reply must be a JSON object with a boolean 'ok', got {reply!r:.80}")
     if not reply["ok"] and not isinstance(reply.get("error"), str):
-        raise BadMessageError(f"an error reply must carry a string 'error', got {reply!r}")
+        raise BadMessageError(f"an error reply must carry a string 'error', got {reply!r:.80}")
     return dict(_finite_or_null(reply))
 
 
@@ -129,10 +141,12 @@ def check_command(cmd: Any) -> dict[str, Any]:
     the daemon's: it answers each bad one with an error reply that the page shows.
     """
     if not isinstance(cmd, dict) or not isinstance(cmd.get("cmd"), str):
-        raise BadMessageError(f"a command must be a JSON object with a string 'cmd', got {cmd!r}")
+        raise BadMessageError(
+            f"a command must be a JSON object with a string 'cmd', got {cmd!r:.80}"
+        )
     if cmd["cmd"] not in ALLOWED_COMMANDS:
         raise BadMessageError(
-            f"unknown command {cmd['cmd']!r}; the monitor sends {sorted(ALLOWED_COMMANDS)}"
+            f"unknown command {cmd['cmd']!r:.40}; the monitor sends {sorted(ALLOWED_COMMANDS)}"
         )
     return cmd
 

@@ -181,3 +181,22 @@ def test_the_room_view_shows_the_installers_markers_on_the_walls() -> None:
         assert 0.0 < mk["x"] + nx < 10.0 and 0.0 < mk["y"] + ny < 10.0
     with pytest.raises(ConfigError, match="cannot read"):
         marker_room_map("/nonexistent/markers.toml")
+
+
+def test_a_huge_integer_or_an_unchecked_nan_cannot_break_the_stream() -> None:
+    """A 400-digit integer in a number field raised OverflowError out of the checks (the
+    stream task died); NaN in a field the contract does not name reached the page's
+    encoder, which refuses it."""
+    msg = good_pose()
+    msg["x"] = 10**400
+    with pytest.raises(BadMessageError, match="'x' is an integer beyond float range"):
+        check_pose(msg)
+    msg = good_pose()
+    msg["cov"][4] = -(10**400)
+    with pytest.raises(BadMessageError, match=r"cov\[4\] is an integer beyond float range"):
+        check_pose(msg)
+    msg = good_pose()
+    msg["extra"] = float("nan")
+    checked = check_pose(msg)
+    assert checked["extra"] is None
+    json.dumps(checked, allow_nan=False)
