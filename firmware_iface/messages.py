@@ -38,7 +38,7 @@ MAX_ENCODED_BYTES = MAX_FRAME_BYTES + MAX_FRAME_BYTES // 254 + 2
 DEFAULT_WATCHDOG_TIMEOUT_MS = 200  # PX4/MAVLink-style command-stream failsafe
 DEFAULT_LINK_TIMEOUT_MS = 1000  # no valid frame at all: kicker/catcher off too
 DEFAULT_ODOMETRY_PERIOD_MS = 10  # 100 Hz
-DEFAULT_IMU_PERIOD_MS = 5  # 200 Hz (issue 4: >= 200 Hz gyro)
+DEFAULT_IMU_PERIOD_MS = 5  # 200 Hz (target: >= 200 Hz gyro)
 DEFAULT_STATUS_PERIOD_MS = 100  # 10 Hz
 KICK_PULSE_MAX_MS = 50  # longer solenoid pulses heat the coil without kicking harder
 

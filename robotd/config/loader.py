@@ -1,6 +1,6 @@
 """Load the TOML config into :class:`~robotd.config.schema.Config`, validated.
 
-Precedence, highest first (STYLE.md point 10):
+Precedence, highest first (as the usual command-line tools have it):
 
 1. CLI overrides: ``--set section.key=value`` (value in TOML syntax; bare words are strings);
 2. environment: ``ROBOTD_<SECTION>__<KEY>=value`` (e.g. ``ROBOTD_IMU__RATE_HZ=400``);
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import os
 import tomllib
 import types
@@ -30,11 +31,19 @@ ENV_PREFIX = "ROBOTD_"
 
 
 def _parse_scalar(text: str) -> Any:
-    """A TOML value if the text is one (``400``, ``true``, ``[1, 2]``), else the text itself."""
+    """A TOML value if the text is one (``400``, ``true``, ``[1, 2]``), else the text itself.
+
+    Raises ConfigError for text that the parser cannot take at all: arrays nested past its
+    recursion limit, integers past the interpreter's 4300 digits.
+    """
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ConfigError(f"value {text[:40]!r}...: arrays nested too deeply to parse") from None
+    except ValueError:  # int()'s digit limit, which tomllib lets through
+        raise ConfigError(f"value {text[:40]!r}...: a number too long to parse") from None
 
 
 def _suggest(name: str, known: Iterable[str]) -> str:
@@ -81,11 +90,16 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where} = {value!r}: expected a number")
         try:
-            return float(value)
+            number = float(value)
         except OverflowError:  # an integer of hundreds of digits
             raise ConfigError(
                 f"{where} = an integer of {len(str(abs(value)))} digits: too large for a number"
             ) from None
+        # TOML has nan and inf literals; no setting means either, and NaN passes every
+        # min/max comparison.
+        if not math.isfinite(number):
+            raise ConfigError(f"{where} = {value!r}: expected a finite number")
+        return number
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} = {value!r}: expected an integer")

@@ -276,11 +276,8 @@ def label(data: bytes) -> None:
 # file) -> what the traceback says. tests/fuzz/test_fuzz_targets.py replays each as a
 # strict xfail (a failure once the parser is fixed: delete the entry then); the fuzz runs
 # leave these seeds out of their corpus copy and call a crash showing one of these an xfail.
-KNOWN_CRASHES: dict[tuple[str, str], str] = {
-    ("monitor", "pose_huge_int.json"): "OverflowError: int too large to convert to float",
-    ("monitor", "pose_cov_huge_int.json"): "OverflowError: int too large to convert to float",
-    ("monitor", "pose_extra_nan.json"): "ValueError: Out of range float values are not JSON",
-}
+KNOWN_CRASHES: dict[tuple[str, str], str] = {}
+
 
 TARGETS: dict[str, Callable[[bytes], None]] = {
     "command": command,

@@ -145,3 +145,21 @@ def test_config_from_toml_is_what_a_file_gives(tmp_path: Path) -> None:
     assert config_from_toml(text.encode()) == load_config(f, env={})
     with pytest.raises(ConfigError, match="config file <config> is not valid TOML"):
         config_from_toml(b"[imu\n")
+
+
+@pytest.mark.parametrize(
+    ("override", "needle"),
+    [
+        ("control.rate_hz=nan", "[control] rate_hz = nan: expected a finite number"),
+        ("control.rate_hz=inf", "[control] rate_hz = inf: expected a finite number"),
+        ("drive.alpha_deg=[nan, 135, 225, 315]", "[drive] alpha_deg[0] = nan: expected a finite"),
+        ("control.rate_hz=" + "[" * 3000 + "]" * 3000, "arrays nested too deeply to parse"),
+        ("drive.ticks_per_rev=1" + "0" * 5000, "a number too long to parse"),
+    ],
+)
+def test_values_no_setting_can_mean_are_refused(override: str, needle: str) -> None:
+    """NaN passes every min/max comparison, so it was accepted; --set values the TOML
+    parser cannot take raised RecursionError / ValueError instead of a ConfigError."""
+    with pytest.raises(ConfigError) as info:
+        load_config(env={}, overrides=[override])
+    assert needle in str(info.value)

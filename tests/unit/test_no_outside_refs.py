@@ -41,15 +41,7 @@ PATTERN = re.compile("|".join(f"(?:{p})" for p in FORBIDDEN), re.IGNORECASE)
 EXEMPT = frozenset({"tests/unit/test_no_outside_refs.py", "tests/unit/test_docs_rules.py"})
 # Being edited elsewhere right now; their owners drop each entry once its file is clean
 # (test_pending_files_still_have_hits says when).
-PENDING = frozenset(
-    {
-        "firmware_iface/firmware/src/imu_avr.c",
-        "firmware_iface/messages.py",
-        "robotd/config/loader.py",
-        "tests/fuzz/corpus/config/robotd_example.toml",
-        "tests/fuzz/corpus/marker_map/report_room.toml",
-    }
-)
+PENDING: frozenset[str] = frozenset()
 
 
 def _files() -> Iterator[Path]:

@@ -1,6 +1,6 @@
 /*
  * MPU6050 on the ATmega2560's TWI (SDA D20, SCL D21) at 400 kHz, address 0x68 (AD0 low).
- * Register use as in robotd/sensors (DESIGN.md section 8): reset via PWR_MGMT_1 0x80,
+ * Register use as in robotd/sensors/imu/mpu6050.py: reset via PWR_MGMT_1 0x80,
  * wake with CLKSEL=1; SMPLRT_DIV 4 -> 200 Hz with DLPF_CFG 3; ±500 °/s; one 14-byte
  * burst from 0x3B per sample (byte-wise reads tear samples). Every bus wait has a
  * bound, so a missing or hung chip costs at most ~1 ms and is reported as IMU_FAIL.
