@@ -12,6 +12,7 @@ was wrong, and a decoded value is never nested deeper than ``max_depth``.
 from __future__ import annotations
 
 import json
+import math
 from typing import Any, Final
 
 # Nothing robotd reads is nested more than a few levels (a command is flat, a health
@@ -26,6 +27,24 @@ class UntrustedJsonError(ValueError):
 def _reject_constant(token: str) -> float:
     # json.loads accepts NaN/Infinity by default; they are not JSON.
     raise ValueError(f"{token} is not a JSON number")
+
+
+def finite_number(value: Any) -> float:
+    """A decoded JSON number as a finite float; UntrustedJsonError saying why not.
+
+    Refused: anything but an int or float (booleans are not numbers), an integer beyond
+    float range (a JSON integer may have thousands of digits), NaN and infinity. The
+    message is a phrase to follow the value's name: "must be a number, got 'x'".
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise UntrustedJsonError(f"must be a number, got {value!r:.40}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise UntrustedJsonError("is an integer beyond float range") from None
+    if not math.isfinite(number):
+        raise UntrustedJsonError(f"must be finite, got {value!r}")
+    return number
 
 
 def nesting_depth(value: Any) -> int:

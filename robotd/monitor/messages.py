@@ -32,17 +32,11 @@ class BadMessageError(RobotdError):
 
 
 def _finite(value: Any, what: str) -> float:
-    """``value`` as a finite float; BadMessageError naming ``what`` otherwise (booleans
-    are not numbers; an integer beyond float range is refused, not an OverflowError)."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise BadMessageError(f"{what} must be a number, got {value!r:.80}")
+    """``value`` as a finite float; BadMessageError naming ``what`` otherwise."""
     try:
-        number = float(value)
-    except OverflowError:
-        raise BadMessageError(f"{what} is an integer beyond float range") from None
-    if not math.isfinite(number):
-        raise BadMessageError(f"{what} must be finite, got {value!r}")
-    return number
+        return untrusted_json.finite_number(value)
+    except untrusted_json.UntrustedJsonError as err:
+        raise BadMessageError(f"{what} {err}") from None
 
 
 def _number(msg: dict[str, Any], key: str, *, nullable: bool = False) -> float | None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import bisect
 import csv
 import json
-import math
 import os
 import shutil
 import time
@@ -96,16 +95,10 @@ def _label_number(msg: dict[str, Any], key: str) -> float:
     """``msg[key]`` as a finite float; ValueError naming the key otherwise."""
     if key not in msg:
         raise ValueError(f"label needs numbers x, y, theta; {key} is missing")
-    value = msg[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"label {key} must be a number, got {type(value).__name__}")
     try:
-        number = float(value)
-    except OverflowError:  # a JSON integer beyond float range
-        raise ValueError(f"label {key} is far out of range") from None
-    if not math.isfinite(number):
-        raise ValueError(f"label {key} is not finite")
-    return number
+        return untrusted_json.finite_number(msg[key])
+    except untrusted_json.UntrustedJsonError as err:
+        raise ValueError(f"label {key} {err}") from None
 
 
 def last_frame(labels_csv: bytes, source: str = CSV_NAME) -> int:

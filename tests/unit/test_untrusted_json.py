@@ -58,3 +58,20 @@ def test_random_bytes_raise_nothing_else() -> None:
             loads(data)
         except UntrustedJsonError as err:
             assert str(err)
+
+
+def test_finite_number_takes_ints_and_floats_and_says_why_not() -> None:
+    from robotd.untrusted_json import finite_number
+
+    assert finite_number(3) == 3.0 and finite_number(-0.5) == -0.5
+    for value, phrase in (
+        (True, "must be a number, got True"),
+        ("1", "must be a number, got '1'"),
+        (None, "must be a number, got None"),
+        (10**400, "is an integer beyond float range"),
+        (float("nan"), "must be finite, got nan"),
+        (float("-inf"), "must be finite, got -inf"),
+    ):
+        with pytest.raises(UntrustedJsonError) as info:
+            finite_number(value)
+        assert str(info.value) == phrase
