@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from robotd import untrusted_json
+from robotd.angles import wrap_angle
 from robotd.errors import ConfigError
 from robotd.field import Grid
 from robotd.sim.dataset_io import (
@@ -43,7 +44,6 @@ from robotd.sim.dataset_io import (
     read_meta,
     write_atomic,
 )
-from robotd.sim.trajectories import wrap_angle
 
 RECORD_LAYOUT = "robotd-record/1"
 RECORD_FIELDS = (*CSV_FIELDS, "t_unix", "label_gap_s")

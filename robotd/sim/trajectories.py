@@ -19,9 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Re-exported: robotd/sim/recording.py still imports wrap_angle from here; import it from
-# robotd.angles instead.
-from robotd.angles import wrap_angle as wrap_angle
+from robotd.angles import wrap_angle
 from robotd.sim.paths import Path, Profile
 
 Pose = tuple[float, float, float]
