@@ -467,7 +467,7 @@ def _snapshot(daemon: Daemon, sim: Any, threads: list[threading.Thread]) -> dict
         "periodic_poses": daemon.pose_loop.ticks,
         "skipped": daemon.motion.loop.skipped,
         "frames": sim.frames_rendered,
-        "cnn": daemon.vision.results,
+        "cnn": daemon.pipeline.counts.cnn_results,
         "cpu_s": sum(_thread_cpu_s(t) for t in threads),
         "handled": _handled(daemon),
     }

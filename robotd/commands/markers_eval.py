@@ -1,7 +1,7 @@
 """`robotd markers-eval`: the report's four routes, rendered, localized, scored.
 
 Prints one table row per route (our figures beside the report's) and, with ``--json``,
-one JSON object as the last line with a key per route. See robotd/markers/evaluate.py
+one JSON object as the last line with a key per route. See robotd/evaluation/markers.py
 for what each number means; docs/MARKERS.md for the method.
 """
 
@@ -20,7 +20,7 @@ from robotd.commands.common import (
     print_json_line,
     print_table,
 )
-from robotd.markers.evaluate import EvalOptions, evaluate_route
+from robotd.evaluation.markers import EvalOptions, evaluate_route
 from robotd.markers.localizer import MarkerLocalizer, resolve_map_path
 from robotd.markers.map import load_marker_map
 from robotd.markers.resection import SOLVERS

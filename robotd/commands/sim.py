@@ -7,7 +7,7 @@ commands are served on ``[net] cmd_endpoint``. With ``--duration`` it stops by i
 prints what it published (with ``--json``, one JSON object last).
 
 ``--report`` instead runs the fast simulated-match evaluation
-(:func:`robotd.sim.match.run_match`, as fast as the CPU allows, no sockets) and prints
+(:func:`robotd.evaluation.match.run_match`, as fast as the CPU allows, no sockets) and prints
 its table; ``--plot FILE`` saves its picture.
 """
 
@@ -54,7 +54,7 @@ def simulated(cfg: Config, seed: int | None) -> Config:
 
 
 def _report(cfg: Config, args: argparse.Namespace) -> int:
-    from robotd.sim.match import run_match
+    from robotd.evaluation.match import run_match
 
     duration = 60.0 if args.duration is None else args.duration
     result: dict[str, Any] = run_match(cfg, duration, cfg.sim.seed, plot=args.plot)

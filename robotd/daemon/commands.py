@@ -7,7 +7,6 @@ with the reason and changes nothing.
 from __future__ import annotations
 
 import math
-import time
 from typing import TYPE_CHECKING, Any
 
 from robotd.errors import CommandError
@@ -42,7 +41,7 @@ class CommandHandler:
 
     def _cmd_status(self) -> dict[str, Any]:
         d = self.daemon
-        est = d.ekf.estimate(max(time.monotonic_ns(), d.ekf.t_ns or 0))
+        est = d.pipeline.estimate_now()
         pose = {
             "x": est.x, "y": est.y, "theta": est.theta, "vx": est.vx, "vy": est.vy,
             "omega": est.omega, "source": est.source,
@@ -72,8 +71,7 @@ class CommandHandler:
 
     def _cmd_set_pose(self, x: float, y: float, theta: float) -> dict[str, Any]:
         d = self.daemon
-        d.feed.flush_all()  # measurements from before the robot was placed go in first
-        d.ekf.set_pose(time.monotonic_ns(), x, y, theta)
+        d.pipeline.set_pose(d.clock.now_ns(), x, y, theta)
         d.heading_offset_for(theta)
         d.publish_pose()
         return {"pose": {"x": x, "y": y, "theta": theta}}

@@ -62,7 +62,7 @@ class ImuTask:
         comp = self.daemon.health.component("imu")
         source = await asyncio.to_thread(self._open)  # opening /dev/i2c-N may touch the disk
         source.start()
-        ekf, gate, feed = self.daemon.ekf, self.daemon.motion.gate, self.daemon.feed
+        pipeline = self.daemon.pipeline
         while True:
             raise_if_cancelling()
             try:
@@ -76,10 +76,10 @@ class ImuTask:
                 continue
             batch = [sample, *source.drain()]
             for i, s in enumerate(batch):
-                feed.push(s.t_ns, ekf.update_gyro, s.rate_rad_s, s.heading_rad, s.accel)
+                pipeline.gyro(s)
                 if i % BATCH_YIELD == BATCH_YIELD - 1:
                     await asyncio.sleep(0)  # a backlog after a stall must not hog the loop
-            gate.sensor_seen("gyro", batch[-1].t_ns)
+            pipeline.gyro_seen(batch[-1].t_ns)
             self.samples += len(batch)
             comp.tick("samples", len(batch))
             state = source.state

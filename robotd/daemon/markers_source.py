@@ -124,6 +124,8 @@ class MarkersTask:
     def __init__(self, cfg: Config, daemon: Daemon) -> None:
         self.cfg = cfg
         self.daemon = daemon
+        self.pipeline = daemon.pipeline
+        self.clock = daemon.clock
         self.enabled = cfg.vision.method in ("markers", "both")
         self.mount = Mount.from_config(cfg.markers) if self.enabled else Mount()
         self.localizer: MarkerLocalizer | None = None
@@ -138,7 +140,7 @@ class MarkersTask:
         self.last_fix_ns: int | None = None
         self._prev: np.ndarray | None = None
         self._next_map_try = 0.0
-        self._started_ns = time.monotonic_ns()
+        self._started_ns = self.clock.now_ns()
 
     async def check_map(self) -> None:
         """Load the map and build the localizer (off the loop) now; never raises."""
@@ -153,7 +155,7 @@ class MarkersTask:
         from robotd.markers.localizer import MarkerLocalizer
         from robotd.markers.map import load_marker_map
 
-        self._next_map_try = time.monotonic() + MAP_RETRY_S
+        self._next_map_try = self.clock.now_ns() / 1e9 + MAP_RETRY_S
         try:
             marker_map = load_marker_map(daemon_map_path(self.cfg, sim=self.daemon.sim is not None))
             self.localizer = MarkerLocalizer.from_config(self.cfg, marker_map)
@@ -183,7 +185,7 @@ class MarkersTask:
                 frame = await next_frame(camera, cam_comp, timeout, "360 camera")
                 if frame is None:
                     continue
-                received_ns = time.monotonic_ns()
+                received_ns = self.clock.now_ns()
                 if self._frozen(frame.image):
                     cam_comp.fault("frozen_frames")
                     continue  # a repeated view at a new time would pin a moving robot
@@ -192,7 +194,7 @@ class MarkersTask:
                 if last_t_ns is not None and frame.t_ns - last_t_ns < period_ns * 9 // 10:
                     continue  # markers.solve_rate_hz: the camera may run faster
                 if self.localizer is None:
-                    if time.monotonic() >= self._next_map_try:
+                    if self.clock.now_ns() / 1e9 >= self._next_map_try:
                         await asyncio.to_thread(self._load)
                     if self.localizer is None:
                         comp.failed(self.problem or "no marker map")
@@ -213,7 +215,7 @@ class MarkersTask:
         from robotd.markers.model import Pose6
 
         assert self.localizer is not None
-        est = self.daemon.ekf.estimate(t_ns)
+        est = self.pipeline.ekf.estimate(t_ns)
         cov = est.cov3
         if not (
             max(cov[0, 0], cov[1, 1]) < PRIOR_MAX_SIGMA_M**2 and cov[2, 2] < PRIOR_MAX_SIGMA_RAD**2
@@ -230,7 +232,7 @@ class MarkersTask:
         d = self.daemon
         comp = d.health.component("markers")
         self._set_prior(frame.t_ns)
-        start_ns = time.monotonic_ns()
+        start_ns = self.clock.now_ns()
         loop = asyncio.get_running_loop()
         try:
             fix: MarkerFix = await loop.run_in_executor(
@@ -240,7 +242,7 @@ class MarkersTask:
             comp.failed(f"{err}")
             comp.fault("bad_frames")
             return
-        done_ns = time.monotonic_ns()
+        done_ns = self.clock.now_ns()
         self.frames += 1
         comp.tick("frames")
         comp.latency_ms("solve", (done_ns - start_ns) / 1e6)
@@ -255,8 +257,7 @@ class MarkersTask:
         accepted = False
         if pose is not None:
             x, y, theta, cov = pose
-            d.feed.flush(until_ns=frame.t_ns)
-            accepted = d.ekf.update_pose(frame.t_ns, x, y, theta, cov, "markers")
+            accepted = self.pipeline.pose_fix(frame.t_ns, x, y, theta, cov, "markers")
             self.fixes += 1
             self.accepted += int(accepted)
             self.last_fix_ns = frame.t_ns
@@ -272,7 +273,7 @@ class MarkersTask:
         if d.pub is not None:
             d.pub.publish(TOPIC_MARKERS, self._message(frame, fix, reason, pose, accepted, done_ns))
         d.publish_pose()
-        pub_ns = time.monotonic_ns()
+        pub_ns = self.clock.now_ns()
         comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
         comp.latency_ms("received_to_pose", (pub_ns - received_ns) / 1e6)
 
@@ -286,7 +287,7 @@ class MarkersTask:
         assert fix.cov_xy_yaw is not None
         x, y, theta, cov = self.mount.robot_from_camera(fix.x, fix.y, fix.yaw, fix.cov_xy_yaw)
         assert cov is not None
-        est = self.daemon.ekf.estimate(t_ns)
+        est = self.pipeline.ekf.estimate(t_ns)
         cov = ekf_covariance(
             cov, min_sigma_m=m.fix_min_sigma_m, min_sigma_rad=math.radians(m.fix_min_sigma_deg),
             time_sigma_s=m.capture_time_sigma_s, vx=est.vx, vy=est.vy, omega=est.omega,
@@ -296,7 +297,7 @@ class MarkersTask:
     def _maybe_reinit(self, t_ns: int, x: float, y: float, theta: float) -> None:
         if not self.streak.rejected(t_ns, x, y, theta):
             return
-        est = self.daemon.ekf.estimate(t_ns)
+        est = self.pipeline.ekf.estimate(t_ns)
         log.warning(
             "%d marker fixes in a row agree with each other and not with the filter "
             "(off by %.2f m, %.1f deg): resetting the pose to the markers' fix",
@@ -304,7 +305,7 @@ class MarkersTask:
             math.degrees(wrap_angle(theta - est.theta)),
         )  # fmt: skip
         self.daemon.health.component("markers").fault("reinits")
-        self.daemon.ekf.set_pose(t_ns, x, y, theta)
+        self.pipeline.ekf.set_pose(t_ns, x, y, theta)
 
     def _no_fix(self, comp: Any, reason: str, t_ns: int) -> None:
         comp.fault("no_fix")
@@ -324,7 +325,7 @@ class MarkersTask:
         accepted: bool,
         done_ns: int,
     ) -> dict[str, Any]:
-        now_wall, now_ns = time.time(), time.monotonic_ns()
+        now_wall, now_ns = time.time(), self.clock.now_ns()
         ok = pose is not None
 
         def num(v: float) -> float | None:
@@ -360,7 +361,7 @@ class MarkersTask:
         """Counts for `robotd sim --duration` and the benchmark."""
         if not self.enabled:
             return {}
-        up_s = (time.monotonic_ns() - self._started_ns) / 1e9
+        up_s = (self.clock.now_ns() - self._started_ns) / 1e9
         return {
             "marker_frames": self.frames,
             "marker_fixes": self.fixes,

@@ -21,7 +21,6 @@ import asyncio
 import contextlib
 import logging
 import math
-import time
 from typing import TYPE_CHECKING, Final
 
 import numpy as np
@@ -39,17 +38,7 @@ log = logging.getLogger(__name__)
 
 WATCH_HZ: Final = 20.0  # how often the link's state is judged (connect, loss, health)
 BATCH_YIELD: Final = 5  # messages handled between yields to the loop (~1 ms of work)
-# An odometry interval outside this is a reset or a lost stretch, not a speed sample.
-ODOMETRY_MAX_GAP_S: Final = 0.5
 IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, const.IMU_RATE_HZ
-
-
-def _wrap_u32(d: int) -> int:
-    return d & 0xFFFF_FFFF
-
-
-def _wrap_i32(d: int) -> int:
-    return ((d + 0x8000_0000) & 0xFFFF_FFFF) - 0x8000_0000
 
 
 class McuBridge:
@@ -58,9 +47,11 @@ class McuBridge:
     def __init__(self, cfg: Config, daemon: Daemon) -> None:
         self.cfg = cfg
         self.daemon = daemon
+        self.pipeline = daemon.pipeline
+        self.clock = daemon.clock
         self.link: McuLink | None = None
         self.relay_imu = cfg.imu.backend == "mcu"
-        self._prev_odo: tuple[int, tuple[int, ...]] | None = None
+        self._odometry_gaps = 0  # the decoder's gap count already reported on health
         self._presses: int | None = None
         self.resets_seen = 0
         self.last_status: m.Status | None = None
@@ -81,7 +72,7 @@ class McuBridge:
 
     async def run(self) -> None:
         """The ``mcu`` task: every MCU message, in order, as fast as they come."""
-        gate = self.daemon.motion.gate
+        gate = self.pipeline.gate
         async with McuLink(self.port, baud=self.cfg.mcu.baud, config=self._set_config()) as link:
             self.link = link
             watch = asyncio.get_running_loop().create_task(self._watch(link), name="mcu-watch")
@@ -90,8 +81,8 @@ class McuBridge:
                 # recv() without a timeout: no wait_for and no Task per message (300/s);
                 # the watcher judges the link when nothing arrives.
                 async for msg in link:
-                    now = time.monotonic_ns()
-                    gate.mcu_seen(now)
+                    now = self.clock.now_ns()
+                    self.pipeline.mcu_seen(now)
                     self._handle(link, msg, now)
                     n += 1
                     if n % BATCH_YIELD == 0:
@@ -101,18 +92,18 @@ class McuBridge:
                 with contextlib.suppress(asyncio.CancelledError):
                     await watch
                 self.link = None
-                gate.mcu_lost(time.monotonic_ns())
+                gate.mcu_lost(self.clock.now_ns())
 
     async def _watch(self, link: McuLink) -> None:
         """Judge the link WATCH_HZ times a second: connects, losses, health."""
         comp = self.daemon.health.component("mcu")
-        gate = self.daemon.motion.gate
+        gate = self.pipeline.gate
         was_up = False
         while True:
             if link.connected and not was_up:
                 self._on_connect(link)
             elif was_up and not link.connected:
-                gate.mcu_lost(time.monotonic_ns())
+                gate.mcu_lost(self.clock.now_ns())
                 log.warning("MCU link lost: %s", link.stats.last_error or "silent")
             was_up = link.connected
             self._judge(comp, link)
@@ -120,7 +111,7 @@ class McuBridge:
 
     def _on_connect(self, link: McuLink) -> None:
         ident = link.identity
-        self._prev_odo = None
+        self.pipeline.odometry.reset()
         if ident is not None:
             if ident.ticks_per_rev != self.cfg.drive.ticks_per_rev:
                 log.warning(
@@ -185,28 +176,24 @@ class McuBridge:
             self.last_status = msg
         elif isinstance(msg, m.Identity) and msg.nonce == 0:
             self.resets_seen += 1
-            self._prev_odo = None
+            self.pipeline.odometry.reset()
             self._presses = 0  # the press counter restarts with the MCU
             log.warning("MCU reset itself (reset cause %s)", msg.reset_cause)
 
     def _odometry(self, link: McuLink, msg: m.Odometry, now_ns: int) -> None:
-        prev = self._prev_odo
-        self._prev_odo = (msg.mcu_time_us, msg.ticks)
-        if prev is None:
-            return
-        dt = _wrap_u32(msg.mcu_time_us - prev[0]) / 1e6
-        if not 0 < dt <= ODOMETRY_MAX_GAP_S:
-            self.daemon.health.component("mcu").fault("odometry_gap")
-            return
-        tpr = link.identity.ticks_per_rev if link.identity else self.cfg.drive.ticks_per_rev
-        dticks = np.array([_wrap_i32(b - a) for a, b in zip(prev[1], msg.ticks, strict=True)])
-        self.wheel_rad_s = dticks * (2.0 * math.pi / tpr) / dt
-        # A mean speed over the interval belongs to its middle; the feed puts it in time
-        # order with the gyro samples.
-        t_end = min(link.mcu_time_to_ns(msg.mcu_time_us) or now_ns, now_ns)
-        t_mid = t_end - int(dt * 0.5e9)
-        self.daemon.feed.push(t_mid, self.daemon.ekf.update_wheels, self.wheel_rad_s)
-        self.daemon.motion.gate.sensor_seen("odometry", now_ns)
+        # A mean speed over the interval belongs to its middle (the pipeline stamps it
+        # there); the MCU's clock maps to ours once the link has its offset.
+        t_end = link.mcu_time_to_ns(msg.mcu_time_us) or now_ns
+        tpr = link.identity.ticks_per_rev if link.identity else None
+        interval = self.pipeline.odometry_message(
+            msg.mcu_time_us, msg.ticks, t_end_ns=t_end, received_ns=now_ns, ticks_per_rev=tpr
+        )
+        if interval is not None:
+            self.wheel_rad_s = interval.wheel_rad_s
+        gaps = self.pipeline.odometry.gaps
+        if gaps > self._odometry_gaps:
+            self.daemon.health.component("mcu").fault("odometry_gap", gaps - self._odometry_gaps)
+            self._odometry_gaps = gaps
 
     # --- commands out -------------------------------------------------------------------
 

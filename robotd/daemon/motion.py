@@ -14,14 +14,11 @@ awaits anything.
 from __future__ import annotations
 
 import logging
-import math
-import time
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
 from robotd.config import Config
-from robotd.control.motion import MotionController
 from robotd.daemon.loops import RateLoop
 from robotd.errors import CommandError
 
@@ -41,10 +38,14 @@ class Motion:
     def __init__(self, cfg: Config, daemon: Daemon) -> None:
         self.cfg = cfg
         self.daemon = daemon
-        self.ctl = MotionController(cfg)
+        self.pipeline = daemon.pipeline
+        self.clock = daemon.clock
+        self.ctl = self.pipeline.motion
         self.gate = self.ctl.gate
         self.loop = RateLoop(
-            cfg.control.rate_hz, spin_s=min(CONTROL_SPIN_S, 0.5 / cfg.control.rate_hz)
+            cfg.control.rate_hz,
+            spin_s=min(CONTROL_SPIN_S, 0.5 / cfg.control.rate_hz),
+            clock_ns=self.clock.now_ns,
         )
         self.stop_reason: str | None = "not_started"
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
@@ -61,7 +62,7 @@ class Motion:
 
     def start(self) -> None:
         """Allow motion (the gate still checks sensors, pose and link each tick)."""
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         if self.gate.estop_reason is not None:
             self.gate.clear_estop(now)
         self.gate.start(now)
@@ -70,13 +71,13 @@ class Motion:
 
     def stop(self, reason: str = "stop command") -> None:
         """Stop now and refuse motion until the next start."""
-        self.gate.stop(time.monotonic_ns())
+        self.gate.stop(self.clock.now_ns())
         self.stop_now(reason)
 
     def goto(self, x: float, y: float, theta: float | None) -> dict[str, Any]:
         """Drive to (x, y) m, ending at ``theta`` rad (None: the heading now)."""
         self._require_started("goto")
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         goal_theta = self.daemon.ekf.estimate().theta if theta is None else theta
         self.ctl.goto(now, x, y, goal_theta)
         return {"goal": {"x": x, "y": y, "theta": goal_theta}}
@@ -84,7 +85,7 @@ class Motion:
     def velocity(self, vx: float, vy: float, omega: float, timeout_s: float | None) -> None:
         """Drive at this field-frame velocity (m/s, m/s, rad/s) for ``timeout_s`` s."""
         self._require_started("velocity")
-        self.ctl.command_velocity(time.monotonic_ns(), vx, vy, omega, timeout_s)
+        self.ctl.command_velocity(self.clock.now_ns(), vx, vy, omega, timeout_s)
 
     def _require_started(self, what: str) -> None:
         if not self.gate.started:
@@ -100,7 +101,7 @@ class Motion:
         if name not in self.holds:
             log.warning("motors held: %s", reason)
         self.holds[name] = reason
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         self.ctl.limiter.reset(now)
         self.ctl.nav.limiter.reset(now)
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
@@ -118,7 +119,7 @@ class Motion:
         """
         if self.mode != "idle" or np.any(self.last_wheels != 0):
             log.info("motors stop: %s", reason)
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         self.ctl.halt(now)
         self.ctl.limiter.reset(now)
         self.ctl.nav.limiter.reset(now)
@@ -130,12 +131,8 @@ class Motion:
 
     def step(self, t_ns: int) -> np.ndarray:
         """One control tick at ``t_ns``: the wheel speeds (rad/s) to send."""
-        ekf = self.daemon.ekf
-        self.daemon.feed.flush()
-        est = ekf.estimate(max(t_ns, ekf.t_ns or 0))
-        self.gate.pose_seen(t_ns, _sigma_xy(est.cov3))
         was = self.mode
-        out = self.ctl.step(t_ns, est.x, est.y, est.theta)
+        out, est = self.pipeline.control(t_ns)
         if out.goal_reached and was == "goto" and self.mode == "idle":
             self.goals_reached += 1
             self.stop_reason = "goal reached"
@@ -162,7 +159,7 @@ class Motion:
         async for _tick_ns in self.loop:
             # The actual time, not the scheduled tick: a command stamped between the two
             # would otherwise look like it came from the future and count as expired.
-            wheels = self.step(time.monotonic_ns())
+            wheels = self.step(self.clock.now_ns())
             self.last_wheels = wheels
             await self.daemon.mcu.send_wheels(wheels)
             comp.tick("ticks")
@@ -182,11 +179,3 @@ class Motion:
             "stop_reason": reason,
             "pose_rate_hz": 1e9 / self.daemon.pose_loop.period_ns,
         }
-
-
-def _sigma_xy(cov3: np.ndarray) -> float:
-    """Largest position std (m) of a 3x3 pose covariance; inf when it is not finite."""
-    c = np.asarray(cov3, dtype=np.float64)[:2, :2]
-    if not np.all(np.isfinite(c)):
-        return math.inf
-    return float(math.sqrt(max(0.0, float(np.linalg.eigvalsh(0.5 * (c + c.T))[-1]))))

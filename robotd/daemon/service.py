@@ -28,24 +28,22 @@ import sys
 import time
 from typing import TYPE_CHECKING, Any, Final
 
-import numpy as np
 import zmq.asyncio
 
 from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.daemon.affinity import LoopCpuPinning
 from robotd.daemon.commands import CommandHandler
-from robotd.daemon.feed import MeasurementFeed
 from robotd.daemon.health import Health
 from robotd.daemon.imu import ImuTask
 from robotd.daemon.loops import RateLoop
 from robotd.daemon.markers_source import MarkersTask
 from robotd.daemon.mcu_bridge import McuBridge
 from robotd.daemon.motion import Motion
+from robotd.daemon.pipeline import Pipeline
 from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.supervisor import Supervisor
 from robotd.daemon.vision import VisionTask
-from robotd.fusion.ekf import PoseEkf
 from robotd.net.commands import CommandServer
 from robotd.net.publisher import Publisher
 from robotd.net.schema import (
@@ -56,6 +54,7 @@ from robotd.net.schema import (
     pose_message,
 )
 from robotd.net.security import CommandSecurity
+from robotd.sensors.clock import MONOTONIC, Clock
 
 if TYPE_CHECKING:
     from robotd.daemon.simrobot import SimHardware
@@ -73,9 +72,6 @@ GIL_SWITCH_INTERVAL_S: Final = 0.001
 # flood, benchmarks/RESULTS.md "daemon.command_flood"), with room for a GIL hand-off: a
 # control tick due sooner than this runs before the request.
 COMMAND_WORK_S: Final = 0.0015
-# The heading button says nothing about position: a variance this wide leaves x, y alone.
-HEADING_ONLY_XY_VAR_M2: Final = 1e4
-HEADING_BUTTON_VAR_RAD2: Final = math.radians(1.0) ** 2  # the robot is placed by eye
 # The health component whose "ok" says a restarted task works again (default: its name).
 RECOVERY_COMPONENT: Final = {
     "vision": "camera",
@@ -87,6 +83,10 @@ RECOVERY_COMPONENT: Final = {
 
 class Daemon:
     """The robotd service for ``cfg``; ``sim`` is the simulated robot to run against.
+
+    ``clock``: where the daemon and its tasks read the time (the real monotonic clock on
+    the robot). The rules from input to filter to wheels are one
+    :class:`~robotd.daemon.pipeline.Pipeline`; the tasks only move data in and out.
 
     ``await daemon.run()`` serves until SIGTERM / SIGINT / :meth:`request_stop` (or
     ``duration_s``). Raises ConfigError before serving when an endpoint cannot be bound
@@ -100,17 +100,20 @@ class Daemon:
         sim: SimHardware | None = None,
         notifier: SdNotifier | None = None,
         context: zmq.asyncio.Context | None = None,
+        clock: Clock = MONOTONIC,
     ) -> None:
         self.cfg = cfg
         self.sim = sim
+        self.clock = clock
         self.notifier = notifier or SdNotifier()
-        self.health = Health()
-        self.ekf = PoseEkf.from_config(cfg)
-        self.feed = MeasurementFeed()  # odometry and gyro reach the EKF in time order
+        self.health = Health(clock.now_ns)
+        self.pipeline = Pipeline(cfg, clock)
+        self.ekf = self.pipeline.ekf
+        self.feed = self.pipeline.feed  # odometry and gyro reach the EKF in time order
         self.supervisor = Supervisor(self.health, on_failure=self._on_task_failure)
         self._ctx = context or zmq.asyncio.Context()
         self._own_ctx = context is None
-        self.pose_loop = RateLoop(cfg.net.pose_rate_hz)
+        self.pose_loop = RateLoop(cfg.net.pose_rate_hz, clock_ns=clock.now_ns)
         self.motion = Motion(cfg, self)
         self.imu = ImuTask(cfg, self)
         self.mcu = McuBridge(cfg, self)
@@ -119,10 +122,9 @@ class Daemon:
         self.commands = CommandHandler(self)
         self.pub: Publisher | None = None
         self.cmd: CommandServer | None = None
-        self.started_ns = time.monotonic_ns()
+        self.started_ns = clock.now_ns()
         self.pose_seq = 0
         self.health_seq = 0
-        self.last_cell: tuple[int, float] | None = None
         self.ready = asyncio.Event()
         self._stop = asyncio.Event()
         self.stop_reason: str | None = None
@@ -264,21 +266,17 @@ class Daemon:
         very different heading), the operator's word wins: the pose is reset at the
         current position with the new heading. Returns the heading set (rad).
         """
-        self.feed.flush_all()  # what was measured before the press goes in first
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         self.heading_offset_for(theta)
-        est = self.ekf.estimate(max(now, self.ekf.t_ns or 0))
-        cov = np.diag([HEADING_ONLY_XY_VAR_M2, HEADING_ONLY_XY_VAR_M2, HEADING_BUTTON_VAR_RAD2])
-        if not self.ekf.update_pose(now, est.x, est.y, theta, cov, "heading_button"):
-            log.warning("heading button: filter disagreed; resetting the pose with the new heading")
-            self.ekf.set_pose(now, est.x, est.y, theta)
+        if not self.pipeline.heading_button(now, theta):
+            log.warning("heading button: filter disagreed; the pose was reset with the new heading")
         return theta
 
     def _on_task_failure(self, name: str, err: BaseException) -> None:
         # A failed task stops the motors. The command is kept and motion resumes (from rest)
         # once the task works again, see task_recovered().
         self.motion.hold(name, f"task {name} failed: {err}")
-        self._failed_at[name] = time.monotonic_ns()
+        self._failed_at[name] = self.clock.now_ns()
         self.notifier.status(self.health.status_line())
 
     def task_recovered(self, name: str) -> bool:
@@ -296,8 +294,8 @@ class Daemon:
 
     def publish_pose(self, est: PoseEstimate | None = None) -> dict[str, Any]:
         """Publish the current estimate now (also called right after a vision update)."""
-        self.feed.flush()
-        est = est or self.ekf.estimate(max(time.monotonic_ns(), self.ekf.t_ns or 0))
+        est = est or self.pipeline.estimate_now()
+        cell = self.pipeline.last_cell
         cov = [float(c) for c in est.cov3.reshape(-1)]
         msg = pose_message(
             robot=self.cfg.robot.name,
@@ -311,8 +309,8 @@ class Daemon:
             omega=est.omega,
             cov=cov if all(math.isfinite(c) for c in cov) else [0.0] * 9,
             source=est.source,
-            cell=self.last_cell[0] if self.last_cell else None,
-            cell_p=self.last_cell[1] if self.last_cell else None,
+            cell=cell[0] if cell else None,
+            cell_p=cell[1] if cell else None,
         )
         self.pose_seq += 1
         if self.pub is not None:
@@ -335,7 +333,7 @@ class Daemon:
             "robot": self.cfg.robot.name,
             "seq": self.health_seq,
             "t": time.time(),
-            "uptime_s": (time.monotonic_ns() - self.started_ns) / 1e9,
+            "uptime_s": (self.clock.now_ns() - self.started_ns) / 1e9,
             "state": self.health.state(),
             "status": self.health.status_line(),
             "motion": self.motion.snapshot(),
@@ -344,7 +342,7 @@ class Daemon:
 
     def pipeline_alive(self) -> bool:
         """The control loop and the pose publisher both ticked within PIPELINE_STALL_S."""
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         limit = int(PIPELINE_STALL_S * 1e9)
         for loop in (self.motion.loop, self.pose_loop):
             if loop.last_tick_ns is None or now - loop.last_tick_ns > limit:
@@ -384,7 +382,7 @@ class Daemon:
 
     def summary(self) -> dict[str, Any]:
         """What this run did, for `robotd sim --duration` and the benchmark."""
-        uptime = (time.monotonic_ns() - self.started_ns) / 1e9
+        uptime = (self.clock.now_ns() - self.started_ns) / 1e9
         est = self.ekf.estimate()
         vision = self.health.component("vision")
         out: dict[str, Any] = {
@@ -392,8 +390,8 @@ class Daemon:
             "state": self.health.state(),
             "poses_published": self.pose_seq,
             "pose_rate_hz": self.pose_seq / uptime if uptime > 0 else 0.0,
-            "cnn_results": self.vision.results,
-            "cnn_accepted": self.vision.accepted,
+            "cnn_results": self.pipeline.counts.cnn_results,
+            "cnn_accepted": self.pipeline.counts.cnn_accepted,
             "control_jitter_p99_ms": self.motion.loop.jitter.summary()["p99"],
             "frame_to_pose_p99_ms": vision.latencies["frame_to_pose"].summary()["p99"]
             if "frame_to_pose" in vision.latencies

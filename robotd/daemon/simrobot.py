@@ -116,11 +116,11 @@ def chip_motion(
     ``read(t_ns)`` gives the world's (θ rad, ω rad/s CCW, moved vx, vy m/s field frame) at
     monotonic ``t_ns`` (the chip makes up the samples it owes after a stall for past times);
     at each sample time the chip gets the turn rate and the acceleration the body felt
-    since the previous sample (contacts included, robotd.sim.match_sensors.AccelSampler)
+    since the previous sample (contacts included, robotd.sim.body_accel.AccelSampler)
     plus gravity, in chip axes (``imu.z_sign``'s mounting).
     """
     from robotd.sensors.imu.accel import chip_specific_force
-    from robotd.sim.match_sensors import AccelSampler
+    from robotd.sim.body_accel import AccelSampler
 
     accel = AccelSampler()
 

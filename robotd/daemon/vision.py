@@ -112,23 +112,15 @@ class VisionTask:
         self.enabled = cfg.vision.method in ("cnn", "both")
         self.camera: FrameSource | None = None
         self._executor: concurrent.futures.ThreadPoolExecutor | None = None
+        self.pipeline = daemon.pipeline
+        self.clock = daemon.clock
         self.cnn_seq = 0
-        self.results = 0
-        self.accepted = 0
         self._prev_image: np.ndarray | None = None
         self.frozen_run = 0  # consecutive frames identical to the one before
         self.onnx_s_total = 0.0  # time inside onnxruntime (the benchmark leaves it out of CPU)
-        self.compass_runs = 0  # frames given to the line compass (vision.line_compass_hz)
-        self.line_headings = 0  # line-compass headings the EKF accepted
-        self.fit_runs = 0  # frames given to the line fit (vision.line_fit_hz)
-        self.line_fixes = 0  # line-fit positions the EKF accepted
-        from robotd.vision.linefit import FieldLines
-
         # The compass and the line fit (robotd.vision.linefit), or None with both off.
-        self.lines: FieldLines | None = FieldLines.from_config(cfg) if self.enabled else None
+        self.lines: FieldLines | None = self.pipeline.lines
         self._next_model_try = 0.0
-        self._next_compass_ns = 0  # capture time from which the next frame gets the compass
-        self._next_fit_ns = 0  # ... and the line fit
 
     async def check_model(self) -> None:
         """Load the model now (at start, off the loop) and report on health; never raises."""
@@ -144,7 +136,7 @@ class VisionTask:
     def _load_model(self) -> None:
         from robotd.vision.cnn import CnnLocalizer
 
-        self._next_model_try = time.monotonic() + MODEL_RETRY_S
+        self._next_model_try = self.clock.now_ns() / 1e9 + MODEL_RETRY_S
         try:
             self.localizer = CnnLocalizer.from_config(self.cfg)
             self.problem = None
@@ -172,7 +164,7 @@ class VisionTask:
                 frame = await next_frame(camera, cam_comp, timeout, "camera")
                 if frame is None:
                     continue
-                received_ns = time.monotonic_ns()
+                received_ns = self.clock.now_ns()
                 if self._frozen(frame):
                     cam_comp.fault("frozen_frames")
                     if self.frozen_run >= FROZEN_FRAMES:
@@ -184,7 +176,7 @@ class VisionTask:
                 cam_comp.ok()
                 cam_comp.latency_ms("capture_to_daemon", (received_ns - frame.t_ns) / 1e6)
                 if self.localizer is None:
-                    if time.monotonic() >= self._next_model_try:
+                    if self.clock.now_ns() / 1e9 >= self._next_model_try:
                         await asyncio.to_thread(self._load_model)
                         if self.localizer is not None:
                             log.info("CNN model loaded: vision on")
@@ -206,37 +198,21 @@ class VisionTask:
 
     async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None
-        d = self.daemon
+        d, pipeline = self.daemon, self.pipeline
         comp = d.health.component("vision")
-        prior = d.ekf.estimate(frame.t_ns)
+        prior = pipeline.frame_prior(frame.t_ns)
         theta_f = prior.theta
-        start_ns = time.monotonic_ns()
+        start_ns = self.clock.now_ns()
         loop = asyncio.get_running_loop()
-        # The heading drifts by hundredths of a degree a second: ~10 compass readings a
-        # second bound it, and the other frames reach the pose without the ~1 ms it costs.
-        # The line fit (position, ~2.5 ms) at its own rate: a 30 fps camera on every frame
-        # would triple its cost for fixes 33 ms apart.
-        v = self.cfg.vision
-        want_compass = want_fit = False
+        plan = pipeline.plan_frame(frame.t_ns)
         lines = self.lines
-        if lines is not None and lines.use_compass and frame.t_ns >= self._next_compass_ns:
-            want_compass = True
-            self.compass_runs += 1
-            self._next_compass_ns = frame.t_ns + round(1e9 / v.line_compass_hz)
-        if lines is not None and lines.fit is not None and frame.t_ns >= self._next_fit_ns:
-            want_fit = True
-            self.fit_runs += 1
-            # 0.9 of the period: frame times jitter, and a 30 fps camera at 15 Hz would
-            # otherwise miss every other due frame by a hair and run at 10 Hz.
-            self._next_fit_ns = frame.t_ns + round(0.9e9 / v.line_fit_hz)
         result, infer_cpu_s, reading, white = await loop.run_in_executor(
             self._executor, _infer_and_look, self.localizer, lines, frame.image, theta_f,
-            want_compass, want_fit,
+            plan.compass, plan.fit,
         )  # fmt: skip
-        done_ns = time.monotonic_ns()
+        done_ns = self.clock.now_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.
         await d.motion.loop.clear_ahead(LOOP_WORK_S)
-        self.results += 1
         comp.tick("results")
         comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)
         comp.latency_ms("infer", (done_ns - start_ns) / 1e6)
@@ -244,26 +220,16 @@ class VisionTask:
         # CPU inside onnxruntime (one intra-op thread: the executor's): at most its wall
         # time and at most the executor thread's CPU for the whole call.
         self.onnx_s_total += min(result.infer_s, infer_cpu_s)
-        accepted = False
-        if reading is not None or result.usable:
-            d.feed.flush(until_ns=frame.t_ns)  # the fixes land in time order, no replay
-        if reading is not None:  # θ ≡ -ψ (mod 90°): robotd.vision.compass
-            ok = d.ekf.update_heading_mod(frame.t_ns, -reading.psi_rad, reading.sigma_rad)
-            self.line_headings += int(ok)
-            comp.tick("line_headings", 1 if ok else 0)
-        if result.usable:
-            # update_cnn fuses the local mode with its local covariance; the whole-field
-            # spread of result.cov is too wide to gate a wrong cell (robotd/fusion/vision.py).
-            accepted = d.ekf.update_cnn(frame.t_ns, result.probs, "cnn")
-            d.last_cell = (int(result.cell), float(result.p))
-        else:
+        accepted, heading_ok = pipeline.vision_result(frame.t_ns, result, reading)
+        if heading_ok is not None:
+            comp.tick("line_headings", 1 if heading_ok else 0)
+        if not result.usable:
             comp.fault("unusable_frames")
-        self.accepted += int(accepted)
         comp.fault("rejected_fixes", 0 if accepted or not result.usable else 1)
         if d.pub is not None:
             d.pub.publish(TOPIC_CNN, self._message(frame, theta_f, result, accepted, done_ns))
         d.publish_pose()
-        pub_ns = time.monotonic_ns()
+        pub_ns = self.clock.now_ns()
         comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
         # The daemon's own share: from the frame reaching the daemon to the pose out.
         comp.latency_ms("received_to_pose", (pub_ns - received_ns) / 1e6)
@@ -278,14 +244,13 @@ class VisionTask:
             )
             if fix is not None:
                 await d.motion.loop.clear_ahead(LOOP_WORK_S)
-                ok = d.ekf.update_line_position(frame.t_ns, fix.xy, fix.cov)
-                self.line_fixes += int(ok)
+                ok = pipeline.line_fix(frame.t_ns, fix)
                 comp.tick("line_fixes", 1 if ok else 0)
 
     def _message(
         self, frame: Frame, theta_f: float, r: CnnResult, accepted: bool, done_ns: int
     ) -> dict[str, Any]:
-        now_wall, now_ns = time.time(), time.monotonic_ns()
+        now_wall, now_ns = time.time(), self.clock.now_ns()
         msg = {
             "v": SCHEMA_VERSION,
             "robot": self.cfg.robot.name,

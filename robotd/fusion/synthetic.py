@@ -1,6 +1,6 @@
 """A small synthetic robot for testing and timing the EKF in isolation.
 
-This is NOT the simulated match (that one, :mod:`robotd.sim.match`, renders frames and
+This is NOT the simulated match (that one, :mod:`robotd.evaluation.match`, renders frames and
 runs the real CNN). It produces, deterministically from a seed, a smooth random motion
 on the 6.75 m x 9 m grid and the sensor streams a filter sees:
 

@@ -235,7 +235,7 @@ async def test_too_few_markers_visible_degrade_health_and_feed_the_filter_nothin
 )
 async def test_both_feed_the_one_filter() -> None:
     async with running(sim_config("vision.method=both")) as d:
-        await until(lambda: d.markers.accepted >= 3 and d.vision.accepted >= 3,
+        await until(lambda: d.markers.accepted >= 3 and d.pipeline.counts.cnn_accepted >= 3,
                     what="CNN and marker fixes accepted")  # fmt: skip
         assert d.health.component("vision").state == "ok"
         assert d.health.component("markers").state == "ok"

@@ -156,8 +156,14 @@ async def test_the_line_compass_and_fit_read_at_their_own_rates_and_steer_the_po
     # 10 fps camera, compass at most 4 readings a second: about 4 of every 10 frames.
     async with _running(sim_config("vision.line_compass_hz=4", "vision.line_fit_hz=6")) as d:
         t0 = time.monotonic()  # no frame before the daemon runs: an upper bound on the span
-        await until(lambda: d.vision.results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results")
-        results, runs, headings = d.vision.results, d.vision.compass_runs, d.vision.line_headings
+        await until(
+            lambda: d.pipeline.counts.cnn_results >= 25, timeout_s=3 * WAIT_S, what="25 CNN results"
+        )
+        results, runs, headings = (
+            d.pipeline.counts.cnn_results,
+            d.pipeline.counts.compass_runs,
+            d.pipeline.counts.line_headings,
+        )
         span_s = time.monotonic() - t0
         # At most 4 a second, whatever the frame rate a loaded machine manages; and when
         # frames come at 10 fps, about 4 in 10 (at least one in 4 at any rate).
@@ -167,10 +173,12 @@ async def test_the_line_compass_and_fit_read_at_their_own_rates_and_steer_the_po
         assert 1 <= headings <= runs, (headings, runs)
         # The line fit: at most 6 a second (it waits 0.9 of its period: every other frame
         # at 10 fps); it positions once the CNN has placed the robot.
-        fits = d.vision.fit_runs
+        fits = d.pipeline.counts.fit_runs
         assert fits <= min(6 / 0.9 * span_s + 2, results), (fits, results, span_s)
         assert fits >= 0.3 * results, (fits, results)
-        await until(lambda: d.vision.line_fixes >= 5, timeout_s=3 * WAIT_S, what="line fixes")
+        await until(
+            lambda: d.pipeline.counts.line_fixes >= 5, timeout_s=3 * WAIT_S, what="line fixes"
+        )
         x, y, _th = d.sim.pose if d.sim is not None else (math.nan, math.nan, 0.0)
         e = d.ekf.estimate()
         assert math.hypot(e.x - x, e.y - y) < 0.3, (e.x, e.y, x, y)

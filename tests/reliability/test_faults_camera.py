@@ -27,13 +27,13 @@ async def _camera(tmp_path: Path, model: Path) -> dict[str, Any]:
             counts: dict[str, int] = {}
 
             def freeze() -> None:
-                counts["results"] = rig.daemon.vision.results
+                counts["results"] = rig.daemon.pipeline.counts.cnn_results
                 counts["served"] = sim.frozen_served
                 sim.frozen = True
 
             def thaw() -> None:
                 sim.frozen = False
-                counts["results"] = rig.daemon.vision.results - counts["results"]
+                counts["results"] = rig.daemon.pipeline.counts.cnn_results - counts["results"]
                 counts["served"] = sim.frozen_served - counts["served"]
 
             out["camera-frozen"] = await measure_row(

@@ -34,7 +34,8 @@ NEVER = (
         ),
         ("robotd",),
     ),
-    (("robotd/sim/",), ("robotd.fusion", "robotd.control", "robotd.vision")),
+    (("robotd/sim/",), ("robotd.fusion", "robotd.control", "robotd.vision", "robotd.daemon")),
+    (("robotd/sim/", "robotd/daemon/", "robotd/markers/"), ("robotd.evaluation",)),
     (("robotd/sensors/",), ("robotd.sim",)),
     (("robotd/training/", "robotd/bench/"), ("robotd.commands",)),
     (("firmware_iface/",), ("robotd",)),
@@ -42,12 +43,7 @@ NEVER = (
 
 # The imports the page names under "Known to be not yet right": (file, module imported).
 KNOWN = {
-    ("robotd/sim/match.py", "robotd.control"),
-    ("robotd/sim/match.py", "robotd.fusion"),
-    ("robotd/sim/match.py", "robotd.vision.cnn"),
-    ("robotd/sim/match.py", "robotd.vision.linefit"),
     ("robotd/sim/omni.py", "robotd.vision.mirror"),
-    ("robotd/markers/evaluate.py", "robotd.sim.equirect"),
     ("robotd/sensors/__init__.py", "robotd.sim.fake_mpu6050"),
     ("robotd/bench/daemon.py", "robotd.commands.common"),
     ("robotd/bench/flood.py", "robotd.commands.common"),

@@ -303,7 +303,7 @@ def test_while_slipping_vision_moves_the_position_but_not_the_velocity(cfg) -> N
 
 
 def test_the_real_time_simulators_accelerometer_keeps_each_impulse() -> None:
-    from robotd.sim.match_sensors import AccelSampler
+    from robotd.sim.body_accel import AccelSampler
 
     s = AccelSampler()
     assert s(0, 0.0, 0.0, math.pi / 2) == (0.0, 0.0)

@@ -12,7 +12,7 @@ from robotd.angles import wrap_angle
 from robotd.cli import main
 from robotd.config import load_config
 from robotd.errors import ConfigError
-from robotd.markers.evaluate import _surveyed
+from robotd.evaluation.markers import _surveyed
 from robotd.markers.localizer import MarkerLocalizer
 from robotd.markers.map import Marker, load_marker_map
 from robotd.markers.resection import Pose6

@@ -8,8 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from robotd.sim.match_report import RECOVER_HOLD_S, MatchTrace, recovery, summarize, write_plot
-from robotd.sim.match_sensors import Odometer
+from robotd.evaluation.report import RECOVER_HOLD_S, MatchTrace, recovery, summarize, write_plot
 
 
 def trace_with(
@@ -78,15 +77,6 @@ def test_plot_is_a_png_of_the_field_and_the_error(tmp_path) -> None:
     assert img is not None and img.shape[0] > 600 and img.shape[1] >= 900
     with pytest.raises(OSError, match="plot"):
         write_plot(str(tmp_path / "missing" / "x.png"), tr, summarize(tr))
-
-
-def test_odometer_turns_ticks_into_wheel_speeds_across_int32_wrap() -> None:
-    odo = Odometer(ticks_per_rev=2048)
-    assert odo.feed(1_000_000, (2**31 - 100, 0, 0, -5)) is None  # first message: no interval
-    mid = odo.feed(1_010_000, (-(2**31) + 100, 2048, -2048, -5))  # wrapped by +200 ticks
-    assert mid == pytest.approx(1.005)
-    k = 2 * math.pi / 2048 / 0.01
-    np.testing.assert_allclose(odo.wheel_rad_s, [200 * k, 2048 * k, -2048 * k, 0.0])
 
 
 def test_detections_outside_the_kidnapping_are_false_reinitialisations() -> None:

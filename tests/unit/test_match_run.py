@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(
 
 
 def test_short_match_tracks_finds_the_kidnapped_robot_and_plots(tmp_path) -> None:
-    from robotd.sim.match import run_match
+    from robotd.evaluation.match import run_match
 
     out = tmp_path / "m.png"
     res = run_match(CFG, 6.0, seed=3, plot=str(out))
@@ -33,7 +33,7 @@ def test_short_match_tracks_finds_the_kidnapped_robot_and_plots(tmp_path) -> Non
 
 
 def test_match_is_deterministic_for_a_seed() -> None:
-    from robotd.sim.match import run_match
+    from robotd.evaluation.match import run_match
 
     a = run_match(CFG, 1.5, seed=5)
     b = run_match(CFG, 1.5, seed=5)
@@ -44,7 +44,7 @@ def test_match_is_deterministic_for_a_seed() -> None:
 def test_bad_duration_and_missing_model_raise() -> None:
     import dataclasses
 
-    from robotd.sim.match import run_match
+    from robotd.evaluation.match import run_match
 
     with pytest.raises(ValueError, match="duration"):
         run_match(CFG, 0.0, seed=1)
@@ -68,10 +68,10 @@ class _ParkedThenGone:
 
 def test_kick_off_waits_until_no_robot_stands_on_the_spot() -> None:
     """The referee never puts our robot down inside another (seed 10207 had 5.5 cm overlap)."""
-    from robotd.sim.match import _MatchRig
+    from robotd.evaluation.match import MatchRig
     from robotd.sim.world import Opponent
 
-    rig = _MatchRig(CFG, 0.05, seed=7)
+    rig = MatchRig(CFG, 0.05, seed=7)
     x, y, _ = rig.ref.pose_at(0.0)
     leave_s = 2.5  # after the gyro calibration's still window
     rig.world.opponents = [Opponent(_ParkedThenGone(x + 0.3, y, leave_s), 0.25)]
@@ -94,9 +94,9 @@ def test_kick_off_waits_until_no_robot_stands_on_the_spot() -> None:
 def test_the_kidnapping_moves_the_robot_from_where_it_is_not_from_the_reference() -> None:
     """The spot is drawn from the reference's pose; a driver lagging it by metres once got
     a 0.36 m "kidnapping" (seed 10606). Then the spot is drawn again from the robot."""
-    from robotd.sim.match import KIDNAP_MAX_M, KIDNAP_MIN_M, _MatchRig
+    from robotd.evaluation.match import KIDNAP_MAX_M, KIDNAP_MIN_M, MatchRig
 
-    rig = _MatchRig(CFG, 20.0, seed=7)
+    rig = MatchRig(CFG, 20.0, seed=7)
     x, y, th = rig.world.pose
     rig.kidnap.to = (x + 0.3, y)  # as if the driver had lagged to next to the spot
     rig._kidnap_now()

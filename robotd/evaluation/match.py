@@ -1,25 +1,32 @@
-"""The simulated-match evaluation: ``run_match(cfg, duration_s, seed, plot=None)``.
+"""The fast match evaluation: ``run_match(cfg, duration_s, seed, plot=None)``.
 
-What runs, in simulated time and as fast as the CPU allows (no threads, no sockets):
+The daemon's own pipeline (:class:`robotd.daemon.pipeline.Pipeline`: the measurement feed,
+the EKF, the frame plan, the order of a frame's fixes, the motion controller and the
+safety gate) against a simulated robot, in simulated time on a
+:class:`~robotd.sensors.clock.ManualClock`, as fast as the CPU allows (no threads, no
+sockets). What stands in for the hardware and the match:
 
 - the world (:class:`robotd.sim.world.World`): a rigid body driven by four wheels with
-  slip, other robots on the field;
+  slip, other robots on the field, the ball;
 - the microcontroller (:class:`firmware_iface.mcu_model.McuModel`, the model behind the
   simulated MCU): first-order motors, encoders, watchdog; it receives the real
-  ``WheelSpeeds`` messages and sends the real ``Odometry`` telemetry (encoder ticks);
-- the gyro: the register-level fake MPU6050 read by the real driver
-  (:class:`robotd.sensors.imu.Mpu6050`, FIFO mode), bias calibrated at rest by
-  :class:`~robotd.sensors.imu.BiasCalibrator`, turned into dθ/dt and eq. 7's heading by
-  :class:`~robotd.sensors.imu.HeadingEstimator`;
-- vision from the real pipeline: :class:`robotd.sim.omni.OmniRenderer` frames at the
-  true pose (with the other robots in view) through
-  :class:`robotd.vision.cnn.CnnLocalizer` (pre-processing, line mark with the filter's
-  heading, the shipped ONNX model); one inference at a time, each answer arriving
-  ``VISION_LATENCY_S`` after its frame was captured and applied at capture time;
-- the filter (:class:`robotd.fusion.PoseEkf`) and the driver: match-like reference
-  motion (:func:`robotd.sim.trajectories.match_random`) tracked from the *estimate*
-  through the velocity limiter, eq. 3-5 and the safety gate
-  (:mod:`robotd.control`) — so estimation errors move the real robot, as in a match;
+  ``WheelSpeeds`` messages and sends the real ``Odometry`` telemetry, which reach the
+  pipeline as the MCU bridge hands them over (:meth:`Pipeline.odometry_message`);
+- the gyro (:mod:`robotd.evaluation.gyro`): the register-level fake MPU6050 read by the
+  real driver, bias calibrated at rest, eq. 7's heading;
+- the camera: :class:`robotd.sim.omni.OmniRenderer` frames at the true pose, at
+  ``camera.fps``; each frame goes through what the vision task runs
+  (:class:`robotd.vision.cnn.CnnLocalizer` with the line mark from the filter's heading,
+  and the line compass and line fit when the pipeline's frame plan says so). The CNN's
+  answer (and the compass's) reaches the pipeline ``CNN_LATENCY_S`` after capture, the
+  line fit ``LINE_FIT_LATENCY_S`` after that, each applied at the capture time. One
+  inference at a time: a frame captured while one is in flight is dropped, as the grab
+  thread drops it;
+- the player: match-like reference motion (:func:`robotd.sim.trajectories.match_random`)
+  tracked from the *estimate*, sent to the pipeline's motion controller as a short
+  velocity command every control tick, as a behaviour layer would; the controller's
+  limiter and the safety gate make the wheel command. So estimation errors move the
+  robot, as in a match;
 - one kidnapping: at a seeded time the robot is picked up and put down 2.5-5 m from
   where it is (heading kept: the gyro is carried with it); the report's ``kidnap_m`` says
   how far.
@@ -27,7 +34,7 @@ What runs, in simulated time and as fast as the CPU allows (no threads, no socke
 The robot first stands still for the gyro calibration, is then placed on its start spot
 (``set_pose``, as at kick-off; never inside or against another robot: the kick-off waits
 until the spot is ``KICKOFF_CLEARANCE_M`` clear) and the match clock starts. Metrics: see
-:mod:`robotd.sim.match_report`.
+:mod:`robotd.evaluation.report`.
 """
 
 from __future__ import annotations
@@ -44,19 +51,27 @@ import numpy as np
 
 from robotd.angles import wrap_angle
 from robotd.config.schema import Config
-from robotd.control import FieldVelocity, MotionLimits, SafetyGate, VelocityLimiter
+from robotd.control import FieldVelocity
+from robotd.daemon.pipeline import Pipeline
+from robotd.evaluation.gyro import Gyro
+from robotd.evaluation.report import MatchTrace, summarize, write_plot
 from robotd.field import Grid, field_preset
-from robotd.fusion import PoseEkf
 from robotd.sensors.imu.calibration import MAX_WINDOWS as CAL_MAX_WINDOWS
-from robotd.sim.match_report import MatchTrace, summarize, write_plot
-from robotd.sim.match_sensors import Gyro, Odometer, mean_body_accel
+from robotd.sim.body_accel import mean_body_accel
 
 log = logging.getLogger(__name__)
 
 PHYSICS_DT_S = 0.005  # world, motors and gyro polling step (the 200 Hz gyro rate)
 CONTROL_EVERY = 2  # control at 100 Hz (const.CONTROL_RATE_HZ)
 TRACE_EVERY = 2  # errors sampled at 100 Hz
-VISION_LATENCY_S = 0.08  # capture -> CNN answer on the robot's NUC: ~12 fixes per second
+# Capture -> the CNN's (and the compass's) answer reaching the pipeline: one inference of
+# the shipped model and the daemon's hand-over. The daemon's own share measures 13-17 ms
+# p99 from a frame's arrival to its pose (docs/STATUS.md); the camera's transfer is less
+# than a frame period on the robot.
+CNN_LATENCY_S = 0.015
+LINE_FIT_LATENCY_S = 0.003  # ... and the line fit's, after the CNN's pose is out
+# The player's velocity command lapses this soon unless renewed: it is renewed every tick.
+PLAYER_COMMAND_TIMEOUT_S = 0.05
 CALIBRATION_MARGIN_S = 0.3  # still time beyond imu.bias_calibration_s before kick-off
 KICKOFF_CLEARANCE_M = 0.2  # the referee puts the robot down this far (rim to rim) from others
 KICKOFF_MAX_WAIT_S = 10.0  # ...waiting for a robot on the spot to drive off, at most this long
@@ -74,15 +89,19 @@ T0_NS = 1_000_000_000
 
 
 @dataclass
-class _Pending:
-    """A CNN answer in flight: captured at ``t_capture_ns``, delivered at ``t_deliver_ns``."""
+class _InFlight:
+    """A frame's answers on their way: the CNN's (and the compass's) due at ``cnn_due_ns``,
+    then the line fit's (computed then, from ``white``) at ``fit_due_ns``."""
 
     t_capture_ns: int
-    t_deliver_ns: int
+    cnn_due_ns: int
+    fit_due_ns: int
     result: Any
     true_xy: tuple[float, float]
+    prior: tuple[float, float, float]  # the filter's pose at capture (the line fit's start)
     compass: Any = None  # the line compass's reading of the same frame (or None)
-    line_fix: Any = None  # the line fit's position from the same frame (or None)
+    white: Any = None  # the frame's whiteness grid for the line fit (None: no fit)
+    cnn_done: bool = False
 
 
 @dataclass
@@ -136,14 +155,14 @@ def run_match(cfg: Config, duration_s: float, seed: int, plot: str | None = None
 
     Keys (at least): ``rmse_m``, ``max_err_m`` (outside the kidnapping window),
     ``heading_rmse_deg``, ``recover_s``, ``vision_reject_frac``; see
-    :func:`robotd.sim.match_report.summarize`. ``plot``: PNG path for the paths and the
+    :func:`robotd.evaluation.report.summarize`. ``plot``: PNG path for the paths and the
     error over time. Raises ModelError when the CNN model is missing, ValueError for a
     non-positive duration.
     """
     if not duration_s > 0:
         raise ValueError(f"duration_s must be > 0, got {duration_s}")
     wall0 = time.perf_counter()
-    trace = _MatchRig(cfg, duration_s, seed).run()
+    trace = MatchRig(cfg, duration_s, seed).run()
     trace.wall_s = time.perf_counter() - wall0
     result = summarize(trace)
     if plot:
@@ -152,28 +171,27 @@ def run_match(cfg: Config, duration_s: float, seed: int, plot: str | None = None
     return result
 
 
-class _MatchRig:
+class MatchRig:
+    """One match: the simulated robot and the pipeline it runs (see the module docstring)."""
+
     def __init__(self, cfg: Config, duration_s: float, seed: int) -> None:
         from firmware_iface.mcu_model import McuModel
         from robotd.sensors.clock import ManualClock
         from robotd.sim.omni import OmniRenderer
         from robotd.sim.world import World
         from robotd.vision.cnn import CnnLocalizer
-        from robotd.vision.linefit import FieldLines
 
         self.cfg, self.duration_s, self.seed = cfg, duration_s, seed
         rng = np.random.default_rng([seed, 0x3A7C])
         self.ref, self.kidnap = _reference(seed, duration_s, rng)
         self.cnn = CnnLocalizer.from_config(cfg)
         self.renderer = OmniRenderer(cfg, seed)
-        self.lines = FieldLines.from_config(cfg)
         self.world = World(cfg, seed)
         self.clock = ManualClock(T0_NS)
         self.mcu = McuModel(
             ticks_per_rev=cfg.drive.ticks_per_rev,
             max_wheel_speed_rad_s=cfg.drive.max_wheel_speed_rad_s, t_s=0.0,
         )  # fmt: skip
-        self.odo = Odometer(cfg.drive.ticks_per_rev)
         # The true heading, unwrapped, at each physics step end (ns, rad): the chip senses
         # the world at its own sample instants (less its filter delay), not at our poll.
         self.heading_log: deque[tuple[int, float]] = deque([(T0_NS, 0.0)], maxlen=64)
@@ -184,11 +202,13 @@ class _MatchRig:
         )
         self.gyro_period_ns = round(1e9 / cfg.imu.rate_hz)
         self.gyro = Gyro(cfg, seed, self.clock, self._true_rate_at, self._true_accel_at)
-        self.ekf = PoseEkf.from_config(cfg)
-        self.gate = SafetyGate.from_config(cfg, self.ekf.drive)
-        self.limiter = VelocityLimiter(MotionLimits.from_config(cfg.control))
+        self.pipeline = Pipeline(cfg, self.clock)
+        self.ekf = self.pipeline.ekf
+        self.lines = self.pipeline.lines
+        self.frame_period_ns = round(1e9 / cfg.camera.fps)
+        self.frames_dropped = 0  # captured while an inference was in flight
         self.grid = Grid()
-        self.pending: deque[_Pending] = deque()
+        self.in_flight: _InFlight | None = None
         self.holding = False
         px0, py0, px1, py1 = field_preset(cfg.field.preset).playing_area
         inset = cfg.sim.robot_radius_m
@@ -203,15 +223,16 @@ class _MatchRig:
 
     def _step_world(self, t_ns: int) -> None:
         """Advance MCU, world and gyro by one physics step ending at ``t_ns``."""
+        from firmware_iface import messages as m
+
+        pipeline = self.pipeline
         for msg in self.mcu.advance(self._mcu_s(t_ns)):
-            ticks = getattr(msg, "ticks", None)
-            if ticks is None:
-                continue
-            mid_s = self.odo.feed(msg.mcu_time_us, ticks)  # type: ignore[attr-defined]
-            self.gate.mcu_seen(t_ns)
-            if mid_s is not None and self.gyro.calibrated:
-                self.ekf.update_wheels(T0_NS + round(mid_s * 1e9), np.asarray(self.odo.wheel_rad_s))
-                self.gate.sensor_seen("odometry", t_ns)
+            pipeline.mcu_seen(t_ns)
+            if isinstance(msg, m.Odometry):  # the MCU clock is the match clock from T0_NS
+                t_end = T0_NS + msg.mcu_time_us * 1000
+                pipeline.odometry_message(
+                    msg.mcu_time_us, msg.ticks, t_end_ns=t_end, received_ns=t_ns
+                )
         contacts = getattr(self.world, "contacts", 0)
         self.world.step(PHYSICS_DT_S, np.asarray(self.mcu.omega, dtype=np.float64))
         if getattr(self.world, "contacts", 0) != contacts:
@@ -220,9 +241,11 @@ class _MatchRig:
         self.heading_log.append((t_ns, last + self.world.velocity[2] * PHYSICS_DT_S))
         self.motion_log.append((t_ns, self.world.pose[2], *self.world.moved_velocity))
         self.clock.advance(PHYSICS_DT_S)
-        for t_s, rate, heading, acc in self.gyro.poll():
-            self.ekf.update_gyro(t_s, rate, heading, accel=acc)
-            self.gate.sensor_seen("gyro", t_s)
+        samples = self.gyro.poll()
+        for sample in samples:
+            pipeline.gyro(sample)
+        if samples:
+            pipeline.gyro_seen(samples[-1].t_ns)
 
     def _true_heading_at(self, t_ns: int) -> float:
         """The unwrapped true heading (rad) at ``t_ns``, linear between physics steps."""
@@ -281,8 +304,8 @@ class _MatchRig:
         self.world.kidnap(*start)
         t_start = self.t_start_ns = self.clock.now_ns()
         self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
-        self.ekf.set_pose(t_start, *start)
-        self.gate.start(t_start)
+        self.pipeline.set_pose(t_start, *start)
+        self.pipeline.gate.start(t_start)
         self.trace.gyro_bias_error_dps = math.degrees(self.gyro.bias_error_rad_s)
         next_capture = t_start
         n = round(self.duration_s / PHYSICS_DT_S)
@@ -293,17 +316,20 @@ class _MatchRig:
                 self._kidnap_now()
             if k % CONTROL_EVERY == 0:
                 self._control(t_ns, t_match)
+            self._deliver_due(t_ns)
             if t_ns >= next_capture:
                 self._capture(t_ns)
-                next_capture = t_ns + round(VISION_LATENCY_S * 1e9)
-            while self.pending and self.pending[0].t_deliver_ns <= t_ns:
-                self._deliver(self.pending.popleft())
+                next_capture += self.frame_period_ns
             if k % TRACE_EVERY == 0:
                 self._record(t_ns, t_match)
             self._step_world(t_ns + round(PHYSICS_DT_S * 1e9))
         self.trace.ekf_stats = self.ekf.stats.as_dict()
         self.trace.detections_s = [(t - t_start) / 1e9 for t in self.ekf.stats.kidnap_times_ns]
         self.trace.contacts = int(getattr(self.world, "contacts", 0))
+        self.trace.pipeline_counts = {
+            **vars(self.pipeline.counts), "frames_dropped": self.frames_dropped,
+            "feed_dropped": self.pipeline.feed.dropped,
+        }  # fmt: skip
         return self.trace
 
     # --- pieces ----------------------------------------------------------------------
@@ -351,10 +377,12 @@ class _MatchRig:
         )
 
     def _control(self, t_ns: int, t_match: float) -> None:
+        """One control tick: the player's velocity from the estimate, then the pipeline's
+        motion controller and safety gate make the wheel command the MCU gets."""
         from firmware_iface import messages as m
 
-        est = self.ekf.estimate(t_ns)
-        self.gate.pose_seen(t_ns, est.sigma_xy_m)
+        pipeline = self.pipeline
+        est = pipeline.estimate_at(t_ns)
         rx, ry, rth = self.ref.pose_at(t_match)
         vx, vy, om = self.ref.velocity_at(t_match)
         dth = wrap_angle(rth - est.theta)
@@ -375,11 +403,13 @@ class _MatchRig:
         if self.holding:
             want = FieldVelocity()
         want = self._keep_on_field(self._avoid(want), est.x, est.y)
-        out = self.gate.apply(t_ns, self.limiter.limit(t_ns, want), est.theta)
-        if out.reason is not None:
-            self.limiter.reset(t_ns)
+        pipeline.motion.command_velocity(
+            t_ns, want.vx, want.vy, want.omega, PLAYER_COMMAND_TIMEOUT_S
+        )
+        step, _ = pipeline.control(t_ns)
+        if step.output.reason is not None:
             self.trace.gate_stops += 1
-        w = out.wheel_rad_s
+        w = step.output.wheel_rad_s
         self.mcu.handle(
             m.WheelSpeeds(wheel_rad_s=(float(w[0]), float(w[1]), float(w[2]), float(w[3]))),
             self._mcu_s(t_ns),
@@ -427,44 +457,60 @@ class _MatchRig:
         return FieldVelocity(vx, vy, want.omega)
 
     def _capture(self, t_ns: int) -> None:
+        """A camera frame at ``t_ns``: what the vision task runs on it, off the filter."""
+        if self.in_flight is not None:  # the executor is busy: the grab thread drops it
+            self.frames_dropped += 1
+            return
         x, y, th = self.world.pose
         obstacles = list(getattr(self.world, "obstacles", ()))
         ball = getattr(self.world, "ball", None)
         image = self.renderer.render(x, y, th, obstacles=obstacles, ball=ball)
-        e = self.ekf.estimate(t_ns)
-        result = self.cnn.infer(image, e.theta)  # the line mark uses the filter's θ_f
+        pipeline = self.pipeline
+        prior = pipeline.frame_prior(t_ns)
+        plan = pipeline.plan_frame(t_ns)
+        result = self.cnn.infer(image, prior.theta)  # the line mark uses the filter's θ_f
         self.trace.infer_s.append(result.infer_s)
-        lines = None if self.lines is None else self.lines.read(image, (e.x, e.y, e.theta))
-        self.pending.append(
-            _Pending(
-                t_ns, t_ns + round(VISION_LATENCY_S * 1e9), result, (x, y),
-                None if lines is None else lines.compass, None if lines is None else lines.fix,
-            )
+        reading = white = None
+        if self.lines is not None and image.shape[:2] == self.lines.frame_shape:
+            white, reading = self.lines.look(image, compass=plan.compass, keep_white=plan.fit)
+        cnn_due = t_ns + round(CNN_LATENCY_S * 1e9)
+        self.in_flight = _InFlight(
+            t_ns, cnn_due, cnn_due + round(LINE_FIT_LATENCY_S * 1e9), result, (x, y),
+            (prior.x, prior.y, prior.theta), reading, white,
         )  # fmt: skip
 
-    def _deliver(self, p: _Pending) -> None:
-        if p.compass is not None:
-            self.ekf.update_heading_mod(p.t_capture_ns, -p.compass.psi_rad, p.compass.sigma_rad)
-        r = p.result
+    def _deliver_due(self, t_ns: int) -> None:
+        """Hand the pipeline what the frame in flight has ready by ``t_ns``."""
+        f = self.in_flight
+        if f is not None and not f.cnn_done and f.cnn_due_ns <= t_ns:
+            self._deliver_cnn(f)
+            f.cnn_done = True
+            if f.white is None:
+                self.in_flight = f = None
+        if f is not None and f.cnn_done and f.fit_due_ns <= t_ns:
+            assert self.lines is not None
+            fix = self.lines.fit_white(f.white, f.prior)
+            if fix is not None:  # after the CNN: when unsure, the filter checks it against it
+                self.pipeline.line_fix(f.t_capture_ns, fix)
+            self.in_flight = None
+
+    def _deliver_cnn(self, f: _InFlight) -> None:
+        r = f.result
         try:
-            true_cell = self.grid.cell_of(*p.true_xy)
+            true_cell = self.grid.cell_of(*f.true_xy)
         except ValueError:
             true_cell = -1
-        accepted = None
-        if r.usable:
-            kidnaps = self.ekf.stats.kidnaps
-            before = self._live_error()
-            accepted = self.ekf.update_cnn(p.t_capture_ns, r.probs, "cnn")
-            if self.ekf.stats.kidnaps != kidnaps:  # a re-initialisation: did it help?
-                t_s = (self.clock.now_ns() - self.t_start_ns) / 1e9
-                self.trace.reinits.append((t_s, before, self._live_error()))
-        if p.line_fix is not None:  # after the CNN: when unsure, the filter checks it against it
-            self.ekf.update_line_position(p.t_capture_ns, p.line_fix.xy, p.line_fix.cov)
-        fix_err = math.hypot(r.xy[0] - p.true_xy[0], r.xy[1] - p.true_xy[1])
+        kidnaps = self.ekf.stats.kidnaps
+        before = self._live_error()
+        accepted, _ = self.pipeline.vision_result(f.t_capture_ns, r, f.compass)
+        if self.ekf.stats.kidnaps != kidnaps:  # a re-initialisation: did it help?
+            t_s = (self.clock.now_ns() - self.t_start_ns) / 1e9
+            self.trace.reinits.append((t_s, before, self._live_error()))
+        fix_err = math.hypot(r.xy[0] - f.true_xy[0], r.xy[1] - f.true_xy[1])
         self.trace.fixes.append(
             (
-                (p.t_capture_ns - self.t_start_ns) / 1e9,
-                accepted,
+                (f.t_capture_ns - self.t_start_ns) / 1e9,
+                accepted if r.usable else None,
                 int(r.cell) == true_cell,
                 fix_err,
                 float(r.p),
@@ -473,12 +519,12 @@ class _MatchRig:
 
     def _live_error(self) -> float:
         """Distance (m) between the filter's live position and the true one now."""
-        e = self.ekf.estimate(self.clock.now_ns())
+        e = self.ekf.estimate(max(self.clock.now_ns(), self.ekf.t_ns or 0))
         x, y, _ = self.world.pose
         return math.hypot(e.x - x, e.y - y)
 
     def _record(self, t_ns: int, t_match: float) -> None:
-        e = self.ekf.estimate(t_ns)
+        e = self.ekf.estimate(max(t_ns, self.ekf.t_ns or 0))
         x, y, th = self.world.pose
         self.trace.add(
             t_match, (x, y, th), (e.x, e.y, e.theta), e.sigma_xy_m, self.ref.pose_at(t_match)

@@ -1,4 +1,4 @@
-"""Metrics and the picture of a simulated match (:mod:`robotd.sim.match`).
+"""Metrics and the picture of a simulated match (:mod:`robotd.evaluation.match`).
 
 Definitions (all from the 100 Hz trace of true and estimated pose):
 
@@ -66,6 +66,7 @@ class MatchTrace:
     contact_t_s: list[float] = field(default_factory=list)  # physics steps in contact (match time)
     gyro_bias_error_dps: float = math.nan
     wall_s: float = math.nan
+    pipeline_counts: dict[str, int] = field(default_factory=dict)  # Pipeline.counts and drops
 
     def add(self, t_s: float, truth: Any, est: Any, sigma_m: float, ref: Any) -> None:
         """One trace sample."""
@@ -169,6 +170,7 @@ def summarize(trace: MatchTrace) -> dict[str, Any]:
         # filter's position too uncertain for a local fit).
         "line_fixes": trace.ekf_stats.get("accepted", {}).get("line_fix", 0),
         "line_fixes_refused": trace.ekf_stats.get("rejected", {}).get("line_fix", 0),
+        "pipeline": dict(trace.pipeline_counts),
         "wall_s": trace.wall_s,
         "realtime_factor": trace.duration_s / trace.wall_s if trace.wall_s > 0 else math.nan,
     }
