@@ -2,11 +2,11 @@
 
     .venv/bin/python scripts/fix_trace.py 10903 134.2 135.6 [section.key=value ...]
 
-Runs the 300 s simulated match of that seed (robotd.sim.match) and prints, for each usable
+Runs the 300 s simulated match of that seed (robotd.evaluation.match) and prints, for each usable
 CNN fix captured in [T0, T1] (match seconds): the named cell and the fix (m), the truth at
 capture, A(ccepted) or R(efused), the fix's error (m) and top-class probability, and the
 filter's live error (m) just before and after the fix was delivered. The trace behind
-docs/FUSION.md's session-10 reading of seed 10903. A research aid, not part of the daemon:
+docs/FUSION.md's reading of seed 10903. A research aid, not part of the daemon:
 it wraps a private method of the match rig.
 """
 
@@ -16,7 +16,7 @@ import sys
 from typing import Any
 
 from robotd.config import load_config
-from robotd.sim import match
+from robotd.evaluation import match
 
 DURATION_S = 300.0  # the kidnapping's time depends on the duration: keep the evaluation's
 
@@ -25,7 +25,7 @@ def main(argv: list[str]) -> None:
     seed, t0, t1 = int(argv[0]), float(argv[1]), float(argv[2])
     cfg = load_config(None, overrides=argv[3:])
     rows: list[tuple[Any, ...]] = []
-    deliver = match._MatchRig._deliver
+    deliver = match.MatchRig._deliver_cnn
 
     def delivering(self: Any, p: Any) -> None:
         t_s = (p.t_capture_ns - self.t_start_ns) / 1e9
@@ -38,8 +38,8 @@ def main(argv: list[str]) -> None:
         rows.append((t_s, int(p.result.cell), p.result.xy, p.true_xy, accepted, fix_err, prob,
                      before, self._live_error()))  # fmt: skip
 
-    match._MatchRig._deliver = delivering  # type: ignore[method-assign]
-    match._MatchRig(cfg, DURATION_S, seed).run()
+    match.MatchRig._deliver_cnn = delivering  # type: ignore[method-assign]
+    match.MatchRig(cfg, DURATION_S, seed).run()
     for t, cell, z, truth, ok, fix_err, prob, before, after in rows:
         print(f"{t:7.2f} cell {cell:3d} fix {z[0]:5.2f},{z[1]:5.2f} truth {truth[0]:5.2f},"
               f"{truth[1]:5.2f} {'A' if ok else 'R'} error {fix_err:.2f} p {prob:.2f} | "
