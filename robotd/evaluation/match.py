@@ -171,10 +171,44 @@ def run_match(cfg: Config, duration_s: float, seed: int, plot: str | None = None
     return result
 
 
-class MatchRig:
-    """One match: the simulated robot and the pipeline it runs (see the module docstring)."""
+def run_goto(
+    cfg: Config, duration_s: float, seed: int, goal: tuple[float, float, float]
+) -> dict[str, Any]:
+    """Stand at the world's start pose (the grid's centre, facing +y_f) for the gyro
+    calibration, then ``goto`` ``goal`` (x, y m, θ rad) for ``duration_s`` s: no player, no
+    kidnapping, what `robotd sim` does when a base station sends ``set_pose``, ``start``
+    and ``goto``. Returns the pipeline's counts, the final estimate and truth (x, y, θ),
+    and the motion mode at the end.
+    """
+    if not duration_s > 0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    rig = MatchRig(cfg, duration_s, seed, goal=goal)
+    rig.run()
+    est = rig.pipeline.estimate_now()
+    return {
+        "duration_s": duration_s,
+        "counts": dict(rig.trace.pipeline_counts),
+        "est": (est.x, est.y, est.theta),
+        "truth": rig.world.pose,
+        "mode": rig.pipeline.motion.mode,
+    }
 
-    def __init__(self, cfg: Config, duration_s: float, seed: int) -> None:
+
+class MatchRig:
+    """One match: the simulated robot and the pipeline it runs (see the module docstring).
+
+    ``goal``: instead of a player and a kidnapping, stand at the world's start pose and
+    drive to this goal (x, y m, θ rad) with the motion controller's ``goto``.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        duration_s: float,
+        seed: int,
+        *,
+        goal: tuple[float, float, float] | None = None,
+    ) -> None:
         from firmware_iface.mcu_model import McuModel
         from robotd.sensors.clock import ManualClock
         from robotd.sim.omni import OmniRenderer
@@ -183,7 +217,15 @@ class MatchRig:
 
         self.cfg, self.duration_s, self.seed = cfg, duration_s, seed
         rng = np.random.default_rng([seed, 0x3A7C])
-        self.ref, self.kidnap = _reference(seed, duration_s, rng)
+        self.goal = goal
+        if goal is None:
+            self.ref, self.kidnap = _reference(seed, duration_s, rng)
+        else:  # no player: the world's start pose, no kidnapping
+            from robotd.sim.trajectories import Hold
+
+            g = Grid()
+            self.ref = Hold(g.width_m / 2, g.height_m / 2, math.pi / 2, duration_s + 1.0)
+            self.kidnap = _Kidnap(math.inf, (math.nan, math.nan), self.ref, done=True)
         self.cnn = CnnLocalizer.from_config(cfg)
         self.renderer = OmniRenderer(cfg, seed)
         self.world = World(cfg, seed)
@@ -306,6 +348,8 @@ class MatchRig:
         self.gyro.heading.set_offset_for(start[2])  # the heading button at kick-off
         self.pipeline.set_pose(t_start, *start)
         self.pipeline.gate.start(t_start)
+        if self.goal is not None:
+            self.pipeline.motion.goto(t_start, *self.goal)
         self.trace.gyro_bias_error_dps = math.degrees(self.gyro.bias_error_rad_s)
         next_capture = t_start
         n = round(self.duration_s / PHYSICS_DT_S)
@@ -382,6 +426,20 @@ class MatchRig:
         from firmware_iface import messages as m
 
         pipeline = self.pipeline
+        if self.goal is None:
+            self._play(t_ns, t_match)
+        step, _ = pipeline.control(t_ns)
+        if step.output.reason is not None:
+            self.trace.gate_stops += 1
+        w = step.output.wheel_rad_s
+        self.mcu.handle(
+            m.WheelSpeeds(wheel_rad_s=(float(w[0]), float(w[1]), float(w[2]), float(w[3]))),
+            self._mcu_s(t_ns),
+        )
+
+    def _play(self, t_ns: int, t_match: float) -> None:
+        """The player: track the reference from the estimate, as a short velocity command."""
+        pipeline = self.pipeline
         est = pipeline.estimate_at(t_ns)
         rx, ry, rth = self.ref.pose_at(t_match)
         vx, vy, om = self.ref.velocity_at(t_match)
@@ -405,14 +463,6 @@ class MatchRig:
         want = self._keep_on_field(self._avoid(want), est.x, est.y)
         pipeline.motion.command_velocity(
             t_ns, want.vx, want.vy, want.omega, PLAYER_COMMAND_TIMEOUT_S
-        )
-        step, _ = pipeline.control(t_ns)
-        if step.output.reason is not None:
-            self.trace.gate_stops += 1
-        w = step.output.wheel_rad_s
-        self.mcu.handle(
-            m.WheelSpeeds(wheel_rad_s=(float(w[0]), float(w[1]), float(w[2]), float(w[3]))),
-            self._mcu_s(t_ns),
         )
 
     def _avoid(self, want: FieldVelocity) -> FieldVelocity:
