@@ -24,7 +24,9 @@ from robotd.errors import SensorTimeoutError
 from robotd.sensors import open_imu
 
 if TYPE_CHECKING:
-    from robotd.daemon.service import Daemon
+    from robotd.daemon.health import Component
+    from robotd.daemon.pipeline import Pipeline
+    from robotd.daemon.simrobot import SimHardware
     from robotd.sensors.imu.source import ImuSource
 
 log = logging.getLogger(__name__)
@@ -36,11 +38,18 @@ STATES: Final = {"ok": "ok", "degraded": "degraded", "calibrating": "degraded",
 
 
 class ImuTask:
-    """Owns the daemon's IMU source."""
+    """Owns the daemon's IMU source; its samples go to ``pipeline``, its state to ``comp``.
 
-    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+    ``sim``: the simulated robot whose fake chip the ``sim`` backend reads (None on a robot).
+    """
+
+    def __init__(
+        self, cfg: Config, pipeline: Pipeline, comp: Component, sim: SimHardware | None = None
+    ) -> None:
         self.cfg = cfg
-        self.daemon = daemon
+        self.pipeline = pipeline
+        self.comp = comp
+        self.sim = sim
         self.source: ImuSource | None = None
         self.samples = 0
         if cfg.imu.backend == "mcu":  # fed from the MCU link; nothing to open
@@ -48,7 +57,7 @@ class ImuTask:
 
     def _open(self) -> ImuSource:
         if self.source is None:
-            bus: Any = self.daemon.sim.imu_bus if self.daemon.sim is not None else None
+            bus: Any = self.sim.imu_bus if self.sim is not None else None
             self.source = open_imu(self.cfg.imu, bus=bus, seed=self.cfg.sim.seed)
         return self.source
 
@@ -59,10 +68,10 @@ class ImuTask:
 
     async def run(self) -> None:
         """The ``imu`` task: every sample to the EKF."""
-        comp = self.daemon.health.component("imu")
+        comp = self.comp
         source = await asyncio.to_thread(self._open)  # opening /dev/i2c-N may touch the disk
         source.start()
-        pipeline = self.daemon.pipeline
+        pipeline = self.pipeline
         while True:
             raise_if_cancelling()
             try:

@@ -43,9 +43,13 @@ from robotd.errors import ConfigError, HardwareError
 from robotd.net.schema import SCHEMA_VERSION, TOPIC_MARKERS
 
 if TYPE_CHECKING:
-    from robotd.daemon.service import Daemon
+    from robotd.daemon.health import Health
+    from robotd.daemon.outlet import Outlet
+    from robotd.daemon.pipeline import Pipeline
+    from robotd.daemon.simrobot import SimHardware
     from robotd.markers.localizer import MarkerFix, MarkerLocalizer
     from robotd.sensors.camera.base import Frame, FrameSource
+    from robotd.sensors.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -95,10 +99,10 @@ def daemon_map_path(cfg: Config, *, sim: bool) -> str:
     return str(FIELD_MARKER_MAP)
 
 
-def make_marker_camera(cfg: Config, daemon: Daemon) -> FrameSource:
+def make_marker_camera(cfg: Config, sim: SimHardware | None) -> FrameSource:
     """The 360 camera: the simulated robot's in ``robotd sim``, else ``markers.camera_*``."""
-    if daemon.sim is not None:
-        make = getattr(daemon.sim, "make_equirect_camera", None)
+    if sim is not None:
+        make = getattr(sim, "make_equirect_camera", None)
         if make is None:
             raise HardwareError("the simulated robot has no 360-degree camera")
         source: FrameSource = make()
@@ -121,11 +125,21 @@ def make_marker_camera(cfg: Config, daemon: Daemon) -> FrameSource:
 class MarkersTask:
     """Owns the 360 camera, the marker localizer and its executor for one daemon."""
 
-    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        pipeline: Pipeline,
+        clock: Clock,
+        health: Health,
+        outlet: Outlet,
+        sim: SimHardware | None = None,
+    ) -> None:
         self.cfg = cfg
-        self.daemon = daemon
-        self.pipeline = daemon.pipeline
-        self.clock = daemon.clock
+        self.pipeline = pipeline
+        self.clock = clock
+        self.health = health
+        self.outlet = outlet
+        self.sim = sim
         self.enabled = cfg.vision.method in ("markers", "both")
         self.mount = Mount.from_config(cfg.markers) if self.enabled else Mount()
         self.localizer: MarkerLocalizer | None = None
@@ -148,7 +162,7 @@ class MarkersTask:
             return
         await asyncio.to_thread(self._load)
         if self.localizer is None:
-            self.daemon.health.component("markers").failed(self.problem or "no marker map")
+            self.health.component("markers").failed(self.problem or "no marker map")
             log.error("markers off: %s", self.problem)
 
     def _load(self) -> None:
@@ -157,7 +171,7 @@ class MarkersTask:
 
         self._next_map_try = self.clock.now_ns() / 1e9 + MAP_RETRY_S
         try:
-            marker_map = load_marker_map(daemon_map_path(self.cfg, sim=self.daemon.sim is not None))
+            marker_map = load_marker_map(daemon_map_path(self.cfg, sim=self.sim is not None))
             self.localizer = MarkerLocalizer.from_config(self.cfg, marker_map)
             self.problem = None
         except ConfigError as err:
@@ -167,13 +181,13 @@ class MarkersTask:
         """The ``markers`` task."""
         if not self.enabled:
             return
-        health = self.daemon.health
+        health = self.health
         cam_comp, comp = health.component("camera360"), health.component("markers")
         if self._executor is None:
             self._executor = concurrent.futures.ThreadPoolExecutor(
                 max_workers=1, thread_name_prefix=SOLVE_THREAD_PREFIX
             )
-        camera = make_marker_camera(self.cfg, self.daemon)
+        camera = make_marker_camera(self.cfg, self.sim)
         self.camera = camera
         camera.start()  # a missing /dev node raises here: the supervisor retries
         period_ns = int(1e9 / self.cfg.markers.solve_rate_hz)
@@ -229,8 +243,7 @@ class MarkersTask:
 
     async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None
-        d = self.daemon
-        comp = d.health.component("markers")
+        comp = self.health.component("markers")
         self._set_prior(frame.t_ns)
         start_ns = self.clock.now_ns()
         loop = asyncio.get_running_loop()
@@ -270,9 +283,10 @@ class MarkersTask:
                 self._maybe_reinit(frame.t_ns, x, y, theta)
         else:
             self._no_fix(comp, reason, frame.t_ns)
-        if d.pub is not None:
-            d.pub.publish(TOPIC_MARKERS, self._message(frame, fix, reason, pose, accepted, done_ns))
-        d.publish_pose()
+        self.outlet.publish(
+            TOPIC_MARKERS, self._message(frame, fix, reason, pose, accepted, done_ns)
+        )
+        self.outlet.publish_pose()
         pub_ns = self.clock.now_ns()
         comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
         comp.latency_ms("received_to_pose", (pub_ns - received_ns) / 1e6)
@@ -304,7 +318,7 @@ class MarkersTask:
             self.cfg.markers.reinit_after_rejects, math.hypot(x - est.x, y - est.y),
             math.degrees(wrap_angle(theta - est.theta)),
         )  # fmt: skip
-        self.daemon.health.component("markers").fault("reinits")
+        self.health.component("markers").fault("reinits")
         self.pipeline.ekf.set_pose(t_ns, x, y, theta)
 
     def _no_fix(self, comp: Any, reason: str, t_ns: int) -> None:

@@ -32,7 +32,12 @@ from robotd.config import Config
 from robotd.daemon.health import Component
 
 if TYPE_CHECKING:
-    from robotd.daemon.service import Daemon
+    from collections.abc import Callable
+
+    from robotd.daemon.imu import ImuTask
+    from robotd.daemon.pipeline import Pipeline
+    from robotd.daemon.simrobot import SimHardware
+    from robotd.sensors.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -42,13 +47,31 @@ IMU_RELAY_PERIOD_MS: Final = 5  # 200 Hz, const.IMU_RATE_HZ
 
 
 class McuBridge:
-    """Translates between the MCU link and the daemon's filter, gate and health."""
+    """Translates between the MCU link and the daemon's pipeline and health.
 
-    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+    ``imu``: the IMU task whose source IMU_RAW frames feed (``[imu] backend = "mcu"``);
+    ``heading_button()``: called when the robot's heading button is pressed; ``sim``: the
+    simulated robot whose pty stands in for ``[mcu] port``.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        pipeline: Pipeline,
+        clock: Clock,
+        comp: Component,
+        *,
+        imu: ImuTask,
+        heading_button: Callable[[], object],
+        sim: SimHardware | None = None,
+    ) -> None:
         self.cfg = cfg
-        self.daemon = daemon
-        self.pipeline = daemon.pipeline
-        self.clock = daemon.clock
+        self.pipeline = pipeline
+        self.clock = clock
+        self.comp = comp
+        self.imu = imu
+        self.heading_button = heading_button
+        self.sim = sim
         self.link: McuLink | None = None
         self.relay_imu = cfg.imu.backend == "mcu"
         self._odometry_gaps = 0  # the decoder's gap count already reported on health
@@ -61,7 +84,7 @@ class McuBridge:
     @property
     def port(self) -> str:
         """The serial port: the simulated MCU's pty in ``robotd sim``, else ``[mcu] port``."""
-        sim = self.daemon.sim
+        sim = self.sim
         return sim.mcu_port if sim is not None else self.cfg.mcu.port
 
     def _set_config(self) -> m.SetConfig:
@@ -96,7 +119,7 @@ class McuBridge:
 
     async def _watch(self, link: McuLink) -> None:
         """Judge the link WATCH_HZ times a second: connects, losses, health."""
-        comp = self.daemon.health.component("mcu")
+        comp = self.comp
         gate = self.pipeline.gate
         was_up = False
         while True:
@@ -145,18 +168,18 @@ class McuBridge:
         status = self.last_status
         if status is not None and status.faults:
             comp.degraded(f"MCU faults: {m.Fault(status.faults)!r}")
-        elif status is not None and status.watchdog_tripped and self.daemon.motion.gate.started:
+        elif status is not None and status.watchdog_tripped and self.pipeline.gate.started:
             comp.degraded(f"MCU watchdog tripped: no wheel command for {status.cmd_age_ms} ms")
         else:
             comp.ok()
 
     def _handle(self, link: McuLink, msg: m.Message, now_ns: int) -> None:
-        comp = self.daemon.health.component("mcu")
+        comp = self.comp
         if isinstance(msg, m.Odometry):
             comp.tick("odometry")
             self._odometry(link, msg, now_ns)
         elif isinstance(msg, m.ImuRaw):
-            source = self.daemon.imu.source
+            source = self.imu.source
             if self.relay_imu and source is not None:
                 # McuImuSource maps the MCU clock itself (it also handles MCU reboots).
                 source.feed(msg.mcu_time_us, msg.gyro, msg.accel, msg.temp, rx_t_ns=now_ns)  # type: ignore[attr-defined]
@@ -165,7 +188,7 @@ class McuBridge:
             # connect is the baseline (presses before the daemon ran are not replayed).
             if self._presses is not None and msg.heading_presses != self._presses:
                 log.info("heading-offset button pressed on the robot")
-                self.daemon.set_heading(math.pi / 2)
+                self.heading_button()
             self._presses = msg.heading_presses
         elif isinstance(msg, m.Status):
             if (
@@ -192,7 +215,7 @@ class McuBridge:
             self.wheel_rad_s = interval.wheel_rad_s
         gaps = self.pipeline.odometry.gaps
         if gaps > self._odometry_gaps:
-            self.daemon.health.component("mcu").fault("odometry_gap", gaps - self._odometry_gaps)
+            self.comp.fault("odometry_gap", gaps - self._odometry_gaps)
             self._odometry_gaps = gaps
 
     # --- commands out -------------------------------------------------------------------

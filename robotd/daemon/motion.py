@@ -14,7 +14,8 @@ awaits anything.
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING, Any, Final
+from collections.abc import Awaitable, Callable
+from typing import TYPE_CHECKING, Any, Final, Protocol
 
 import numpy as np
 
@@ -23,7 +24,9 @@ from robotd.daemon.loops import RateLoop
 from robotd.errors import CommandError
 
 if TYPE_CHECKING:
-    from robotd.daemon.service import Daemon
+    from robotd.daemon.health import Component
+    from robotd.daemon.pipeline import Pipeline
+    from robotd.sensors.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -32,14 +35,43 @@ log = logging.getLogger(__name__)
 CONTROL_SPIN_S: Final = 0.0011
 
 
-class Motion:
-    """Command state and the control loop of one daemon (robotd.control.MotionController)."""
+class WheelSink(Protocol):
+    """Where wheel commands go (the MCU bridge)."""
 
-    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+    def send_wheels_soon(self, wheels: np.ndarray) -> None:
+        """Queue the four wheel speeds (rad/s) now, synchronously."""
+
+    def send_wheels(self, wheels: np.ndarray) -> Awaitable[None]:
+        """The control loop's send."""
+
+
+class Motion:
+    """Command state and the control loop of one daemon (robotd.control.MotionController).
+
+    ``pipeline``: the rules (its control tick makes the wheel command); ``wheels``: where
+    the commands go; ``recovered(name)``: whether a failed task works again (its hold
+    ends); ``pose_rate_hz()``: the pose stream's rate now (for health); ``comp``: the
+    ``control`` health component.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        pipeline: Pipeline,
+        clock: Clock,
+        *,
+        wheels: WheelSink,
+        recovered: Callable[[str], bool],
+        pose_rate_hz: Callable[[], float],
+        comp: Component,
+    ) -> None:
         self.cfg = cfg
-        self.daemon = daemon
-        self.pipeline = daemon.pipeline
-        self.clock = daemon.clock
+        self.pipeline = pipeline
+        self.clock = clock
+        self.wheels = wheels
+        self.recovered = recovered
+        self.comp = comp
+        self.pose_rate_hz = pose_rate_hz
         self.ctl = self.pipeline.motion
         self.gate = self.ctl.gate
         self.loop = RateLoop(
@@ -78,7 +110,7 @@ class Motion:
         """Drive to (x, y) m, ending at ``theta`` rad (None: the heading now)."""
         self._require_started("goto")
         now = self.clock.now_ns()
-        goal_theta = self.daemon.ekf.estimate().theta if theta is None else theta
+        goal_theta = self.pipeline.ekf.estimate().theta if theta is None else theta
         self.ctl.goto(now, x, y, goal_theta)
         return {"goal": {"x": x, "y": y, "theta": goal_theta}}
 
@@ -105,7 +137,7 @@ class Motion:
         self.ctl.limiter.reset(now)
         self.ctl.nav.limiter.reset(now)
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
-        self.daemon.mcu.send_wheels_soon(self.last_wheels)
+        self.wheels.send_wheels_soon(self.last_wheels)
 
     def release(self, name: str) -> None:
         """End the hold of ``name`` (its task runs again)."""
@@ -125,7 +157,7 @@ class Motion:
         self.ctl.nav.limiter.reset(now)
         self.stop_reason = reason
         self.last_wheels = np.zeros(self.ctl.drive.n_wheels)
-        self.daemon.mcu.send_wheels_soon(self.last_wheels)
+        self.wheels.send_wheels_soon(self.last_wheels)
 
     # --- the loop -------------------------------------------------------------------------
 
@@ -143,7 +175,7 @@ class Motion:
             if out.output.reason is not None and self.gate.started:
                 log.info("safety gate holds the motors: %s", out.output.reason)
             self.last_gate_reason = out.output.reason
-        for name in [n for n in self.holds if self.daemon.task_recovered(n)]:
+        for name in [n for n in self.holds if self.recovered(n)]:
             self.release(name)
         if self.holds:
             self.ctl.limiter.reset(t_ns)  # start again from rest when released
@@ -153,7 +185,7 @@ class Motion:
 
     async def run(self) -> None:
         """The control task: :meth:`step` at ``[control] rate_hz`` on an absolute schedule."""
-        comp = self.daemon.health.component("control")
+        comp = self.comp
         comp.latencies["jitter"] = self.loop.jitter
         comp.ok()
         async for _tick_ns in self.loop:
@@ -161,7 +193,7 @@ class Motion:
             # would otherwise look like it came from the future and count as expired.
             wheels = self.step(self.clock.now_ns())
             self.last_wheels = wheels
-            await self.daemon.mcu.send_wheels(wheels)
+            await self.wheels.send_wheels(wheels)
             comp.tick("ticks")
 
     def snapshot(self) -> dict[str, Any]:
@@ -177,5 +209,5 @@ class Motion:
             "enabled": bool(self.gate.started),
             "mode": self.mode,
             "stop_reason": reason,
-            "pose_rate_hz": 1e9 / self.daemon.pose_loop.period_ns,
+            "pose_rate_hz": self.pose_rate_hz(),
         }

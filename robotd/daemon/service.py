@@ -40,6 +40,7 @@ from robotd.daemon.loops import RateLoop
 from robotd.daemon.markers_source import MarkersTask
 from robotd.daemon.mcu_bridge import McuBridge
 from robotd.daemon.motion import Motion
+from robotd.daemon.outlet import Outlet
 from robotd.daemon.pipeline import Pipeline
 from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.supervisor import Supervisor
@@ -114,12 +115,22 @@ class Daemon:
         self._ctx = context or zmq.asyncio.Context()
         self._own_ctx = context is None
         self.pose_loop = RateLoop(cfg.net.pose_rate_hz, clock_ns=clock.now_ns)
-        self.motion = Motion(cfg, self)
-        self.imu = ImuTask(cfg, self)
-        self.mcu = McuBridge(cfg, self)
-        self.vision = VisionTask(cfg, self)
-        self.markers = MarkersTask(cfg, self)
-        self.commands = CommandHandler(self)
+        # Each task gets the narrow interfaces it needs, not the daemon.
+        pipeline, health = self.pipeline, self.health
+        self.imu = ImuTask(cfg, pipeline, health.component("imu"), sim)
+        self.mcu = McuBridge(
+            cfg, pipeline, clock, health.component("mcu"), imu=self.imu, sim=sim,
+            heading_button=lambda: self.set_heading(math.pi / 2),
+        )  # fmt: skip
+        self.motion = Motion(
+            cfg, pipeline, clock, wheels=self.mcu, recovered=self.task_recovered,
+            pose_rate_hz=lambda: 1e9 / self.pose_loop.period_ns,
+            comp=health.component("control"),
+        )  # fmt: skip
+        outlet = Outlet(self._publish, self.publish_pose, self.motion.loop.clear_ahead)
+        self.vision = VisionTask(cfg, pipeline, clock, health, outlet, sim)
+        self.markers = MarkersTask(cfg, pipeline, clock, health, outlet, sim)
+        self.commands = CommandHandler(self)  # the command surface is the whole daemon
         self.pub: Publisher | None = None
         self.cmd: CommandServer | None = None
         self.started_ns = clock.now_ns()
@@ -291,6 +302,11 @@ class Daemon:
         return comp.state == "ok" and comp.ok_ns > self._failed_at.get(name, 0)
 
     # --- publishing -------------------------------------------------------------------
+
+    def _publish(self, topic: bytes, msg: dict[str, Any]) -> None:
+        """``msg`` on ``topic`` if the PUB socket is bound (dropped before start)."""
+        if self.pub is not None:
+            self.pub.publish(topic, msg)
 
     def publish_pose(self, est: PoseEstimate | None = None) -> dict[str, Any]:
         """Publish the current estimate now (also called right after a vision update)."""

@@ -31,8 +31,12 @@ from robotd.errors import HardwareError, ModelError
 from robotd.net.schema import SCHEMA_VERSION, TOPIC_CNN
 
 if TYPE_CHECKING:
-    from robotd.daemon.service import Daemon
+    from robotd.daemon.health import Health
+    from robotd.daemon.outlet import Outlet
+    from robotd.daemon.pipeline import Pipeline
+    from robotd.daemon.simrobot import SimHardware
     from robotd.sensors.camera.base import Frame, FrameSource
+    from robotd.sensors.clock import Clock
     from robotd.vision.cnn import CnnLocalizer, CnnResult
     from robotd.vision.compass import CompassReading
     from robotd.vision.linefit import FieldLines
@@ -90,10 +94,10 @@ def _infer_and_look(
     return result, cpu_s, reading, white
 
 
-def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
+def make_camera(cfg: Config, sim: SimHardware | None) -> FrameSource:
     """The configured frame source; the simulated robot's camera in ``robotd sim``."""
-    if daemon.sim is not None:
-        return daemon.sim.make_camera()
+    if sim is not None:
+        return sim.make_camera()
     from robotd.sensors import open_camera
 
     if cfg.camera.backend == "sim":
@@ -102,18 +106,32 @@ def make_camera(cfg: Config, daemon: Daemon) -> FrameSource:
 
 
 class VisionTask:
-    """Owns the camera, the localizer and the inference executor of one daemon."""
+    """Owns the camera, the localizer and the inference executor of one daemon.
 
-    def __init__(self, cfg: Config, daemon: Daemon) -> None:
+    Results go to ``pipeline`` and out through ``outlet``; ``health`` gets the ``vision``
+    and ``camera`` components; ``sim``: the simulated robot whose camera stands in.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        pipeline: Pipeline,
+        clock: Clock,
+        health: Health,
+        outlet: Outlet,
+        sim: SimHardware | None = None,
+    ) -> None:
         self.cfg = cfg
-        self.daemon = daemon
+        self.health = health
+        self.outlet = outlet
+        self.sim = sim
         self.localizer: CnnLocalizer | None = None
         self.problem: str | None = None
         self.enabled = cfg.vision.method in ("cnn", "both")
         self.camera: FrameSource | None = None
         self._executor: concurrent.futures.ThreadPoolExecutor | None = None
-        self.pipeline = daemon.pipeline
-        self.clock = daemon.clock
+        self.pipeline = pipeline
+        self.clock = clock
         self.cnn_seq = 0
         self._prev_image: np.ndarray | None = None
         self.frozen_run = 0  # consecutive frames identical to the one before
@@ -124,7 +142,7 @@ class VisionTask:
 
     async def check_model(self) -> None:
         """Load the model now (at start, off the loop) and report on health; never raises."""
-        comp = self.daemon.health.component("vision")
+        comp = self.health.component("vision")
         if not self.enabled:
             comp.ok()
             return
@@ -148,13 +166,13 @@ class VisionTask:
         """The ``vision`` task."""
         if not self.enabled:
             return
-        cam_comp = self.daemon.health.component("camera")
-        comp = self.daemon.health.component("vision")
+        cam_comp = self.health.component("camera")
+        comp = self.health.component("vision")
         if self._executor is None:
             self._executor = concurrent.futures.ThreadPoolExecutor(
                 max_workers=1, thread_name_prefix=INFER_THREAD_PREFIX
             )
-        camera = make_camera(self.cfg, self.daemon)
+        camera = make_camera(self.cfg, self.sim)
         self.camera = camera
         camera.start()  # a missing /dev node raises here: the supervisor retries
         timeout = max(2.0 * self.cfg.camera.max_frame_age_s, 2.0 / self.cfg.camera.fps)
@@ -198,8 +216,8 @@ class VisionTask:
 
     async def _process(self, frame: Frame, received_ns: int) -> None:
         assert self.localizer is not None and self._executor is not None
-        d, pipeline = self.daemon, self.pipeline
-        comp = d.health.component("vision")
+        pipeline, outlet = self.pipeline, self.outlet
+        comp = self.health.component("vision")
         prior = pipeline.frame_prior(frame.t_ns)
         theta_f = prior.theta
         start_ns = self.clock.now_ns()
@@ -212,7 +230,7 @@ class VisionTask:
         )  # fmt: skip
         done_ns = self.clock.now_ns()
         # What follows holds the event loop for about a millisecond: not across a tick.
-        await d.motion.loop.clear_ahead(LOOP_WORK_S)
+        await outlet.clear_ahead(LOOP_WORK_S)
         comp.tick("results")
         comp.latency_ms("queue", (start_ns - frame.t_ns) / 1e6)
         comp.latency_ms("infer", (done_ns - start_ns) / 1e6)
@@ -226,9 +244,8 @@ class VisionTask:
         if not result.usable:
             comp.fault("unusable_frames")
         comp.fault("rejected_fixes", 0 if accepted or not result.usable else 1)
-        if d.pub is not None:
-            d.pub.publish(TOPIC_CNN, self._message(frame, theta_f, result, accepted, done_ns))
-        d.publish_pose()
+        outlet.publish(TOPIC_CNN, self._message(frame, theta_f, result, accepted, done_ns))
+        outlet.publish_pose()
         pub_ns = self.clock.now_ns()
         comp.latency_ms("frame_to_pose", (pub_ns - frame.t_ns) / 1e6)
         # The daemon's own share: from the frame reaching the daemon to the pose out.
@@ -243,7 +260,7 @@ class VisionTask:
                 self._executor, lines.fit_white, white, (prior.x, prior.y, prior.theta)
             )
             if fix is not None:
-                await d.motion.loop.clear_ahead(LOOP_WORK_S)
+                await outlet.clear_ahead(LOOP_WORK_S)
                 ok = pipeline.line_fix(frame.t_ns, fix)
                 comp.tick("line_fixes", 1 if ok else 0)
 
