@@ -328,12 +328,6 @@ class FusionSection:
     odo_turn_slip_frac: float = opt(0.1, min=0.0, max=1.0, doc="odometry turn noise per rad/s")
     odo_scale_sigma: float = opt(0.05, min=0.0, max=0.5, doc="initial std of the odometry scales")
     odo_scale_walk_per_sqrt_s: float = opt(0.001, min=0.0, doc="odometry scale random walk")
-    odo_heading_coupling: float = opt(
-        1.0,
-        min=0.0,
-        max=1.0,
-        doc="share of the gain odometry's bias corrections may apply to the heading",
-    )
     gyro_sigma_rad_s: float = opt(
         0.0007, min=1e-6, doc="gyro rate noise per sample (MPU6050 at DLPF 42 Hz: 0.0007)"
     )

@@ -61,11 +61,6 @@ class OdometryUpdate:
         self._stats = stats
         self._h3 = np.zeros((3, m.DIM_X))  # Jacobians, rewritten by each use
         self._h2 = np.zeros((2, m.DIM_X))
-        # Odometry's turn row re-estimates the gyro bias (above all at rest); through the
-        # bias-heading correlation it also rewrites the heading as if the new bias had held
-        # since the last correction. ``odo_heading_coupling`` < 1 damps that rewrite.
-        self._damp = np.ones(m.DIM_X)
-        self._damp[m.TH] = params.odo_heading_coupling
         self._skid_at: int | None = None  # a skid's start found by the last first-time sample
 
     def take_skid(self) -> int | None:
@@ -128,7 +123,7 @@ class OdometryUpdate:
             r[2, 2] = sw * sw + (x[m.CW] * p.gyro_sigma_rad_s) ** 2
             hx = m.odometry_model(x, gyro.rate_rad_s, self._h3)
             z = np.array([u, v, om])
-            k.gated_update(self._h3, hx, z, r, m.residual_plain, None, damp=self._damp)
+            k.gated_update(self._h3, hx, z, r, m.residual_plain, None)
         else:  # no gyro: the wheels' turn rate is the heading input instead
             r = np.eye(2) * sv * sv
             hx = m.odometry_model(x, None, self._h2)
