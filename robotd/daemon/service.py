@@ -51,8 +51,10 @@ from robotd.net.schema import (
     SCHEMA_VERSION,
     TOPIC_HEALTH,
     TOPIC_POSE,
+    TOPIC_TRUTH,
     CommandLimits,
     pose_message,
+    truth_message,
 )
 from robotd.net.security import CommandSecurity
 from robotd.sensors.clock import MONOTONIC, Clock
@@ -135,6 +137,7 @@ class Daemon:
         self.cmd: CommandServer | None = None
         self.started_ns = clock.now_ns()
         self.pose_seq = 0
+        self.truth_seq = 0
         self.health_seq = 0
         self.ready = asyncio.Event()
         self._stop = asyncio.Event()
@@ -334,11 +337,29 @@ class Daemon:
         self.health.component("publisher").tick("pose")
         return msg
 
+    def publish_truth(self) -> dict[str, Any] | None:
+        """Publish the simulated robot's true pose on ``truth`` (None without a simulator).
+
+        Marked ``source: "sim"``: the world's own pose, for whoever measures the estimate
+        (the base station, a log); nothing in the daemon reads it back.
+        """
+        if self.sim is None:
+            return None
+        x, y, theta = self.sim.pose
+        msg = truth_message(
+            robot=self.cfg.robot.name, seq=self.truth_seq, t=time.time(), x=x, y=y,
+            theta=theta, source="sim",
+        )  # fmt: skip
+        self.truth_seq += 1
+        self._publish(TOPIC_TRUTH, msg)
+        return msg
+
     async def _pose_task(self) -> None:
         comp = self.health.component("publisher")
         comp.ok()
         async for _tick in self.pose_loop:
             self.publish_pose()
+            self.publish_truth()  # the same instant, so the two streams pair up
 
     def health_message(self) -> dict[str, Any]:
         """The health payload (messages.schema.json ``health``)."""

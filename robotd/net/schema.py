@@ -20,6 +20,7 @@ from importlib import resources
 from typing import Any, Final
 
 from robotd import untrusted_json
+from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.errors import CommandError
 from robotd.field import field_preset
@@ -37,7 +38,10 @@ TOPIC_POSE: Final = b"pose"
 TOPIC_HEALTH: Final = b"health"
 TOPIC_CNN: Final = b"cnn"
 TOPIC_MARKERS: Final = b"markers"  # one marker localization per solved 360 frame
-TOPICS: Final = (TOPIC_POSE, TOPIC_HEALTH, TOPIC_CNN, TOPIC_MARKERS)
+# Where the robot really is (the simulator's world, or a base-station camera): evaluation only.
+TOPIC_TRUTH: Final = b"truth"
+TOPICS: Final = (TOPIC_POSE, TOPIC_HEALTH, TOPIC_CNN, TOPIC_MARKERS, TOPIC_TRUTH)
+TRUTH_SOURCES: Final = ("sim", "global_camera")
 
 COMPONENT_STATES: Final = ("ok", "degraded", "failed")
 
@@ -93,6 +97,29 @@ def pose_message(
         "source": source,
         "cell": None if cell is None else int(cell),
         "cell_p": None if cell_p is None else float(cell_p),
+    }
+
+
+def truth_message(
+    *, robot: str, seq: int, t: float, x: float, y: float, theta: float, source: str
+) -> dict[str, Any]:
+    """The ``truth`` payload: where the robot really is at wall-clock ``t`` (unix s).
+
+    x, y in m (frame F), theta in rad (wrapped to (-pi, pi]); ``source`` is ``"sim"`` (the
+    simulated world's pose, not a measurement) or ``"global_camera"``. Never an input of
+    the robot's estimate: it is there to measure it.
+    """
+    if source not in TRUTH_SOURCES:
+        raise ValueError(f"truth source must be one of {TRUTH_SOURCES}, got {source!r}")
+    return {
+        "v": SCHEMA_VERSION,
+        "robot": robot,
+        "seq": seq,
+        "t": t,
+        "x": float(x),
+        "y": float(y),
+        "theta": float(wrap_angle(theta)),
+        "source": source,
     }
 
 

@@ -113,6 +113,31 @@ async def test_goto_moves_the_simulated_robot_to_the_goal(no_model: Daemon) -> N
     assert math.hypot(tx - gx, ty - gy) < 0.15
 
 
+async def test_the_simulated_truth_is_published_beside_the_pose(no_model: Daemon) -> None:
+    """`truth` (source sim) at the pose rate, where the simulated world has the robot."""
+    jsonschema = pytest.importorskip("jsonschema")
+    d = no_model
+    assert d.pub is not None and d.sim is not None
+    sub = d._ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.connect(d.pub.endpoint)
+    sub.subscribe(b"truth")
+    try:
+        msgs = [json.loads((await within(sub.recv_multipart(), WAIT_S))[1]) for _ in range(20)]
+    finally:
+        sub.close()
+    check = jsonschema.Draft202012Validator(
+        {"$ref": "#/$defs/truth", "$defs": load_schema()["$defs"]}
+    )
+    for msg in msgs:
+        check.validate(msg)
+    assert {m["source"] for m in msgs} == {"sim"}
+    seqs = [m["seq"] for m in msgs]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    x, y, _ = d.sim.pose  # the robot stands: the last truth is where the world has it
+    assert math.hypot(msgs[-1]["x"] - x, msgs[-1]["y"] - y) < 0.01
+
+
 async def test_camera_gone_and_back(no_model: Daemon) -> None:
     d = no_model
     assert d.sim is not None

@@ -21,6 +21,7 @@ from robotd.net.schema import (
     ok_reply,
     parse_command,
     pose_message,
+    truth_message,
 )
 
 jsonschema = pytest.importorskip("jsonschema", reason="pip install jsonschema (dev extra)")
@@ -53,6 +54,18 @@ def test_pose_message_has_exactly_the_contract_fields() -> None:
     ]  # fmt: skip
     assert msg["v"] == 1
     _validator("pose").validate(json.loads(encode(msg)))
+
+
+def test_truth_message_is_marked_with_its_source_and_validates() -> None:
+    msg = truth_message(robot="r1", seq=3, t=1.5e9, x=1.0, y=2.0, theta=4.0, source="sim")
+    assert list(msg) == ["v", "robot", "seq", "t", "x", "y", "theta", "source"]
+    assert msg["theta"] == pytest.approx(4.0 - 2 * math.pi)  # wrapped to (-pi, pi]
+    v = _validator("truth")
+    v.validate(json.loads(encode(msg)))
+    assert not v.is_valid({**msg, "source": "cnn"})  # only the world or a global camera
+    assert not v.is_valid({**msg, "cov": [0.0] * 9})  # a truth has no covariance
+    with pytest.raises(ValueError, match="truth source"):
+        truth_message(robot="r1", seq=0, t=0.0, x=0, y=0, theta=0, source="guess")
 
 
 def test_pose_schema_rejects_an_extra_or_a_short_cov() -> None:
