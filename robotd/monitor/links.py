@@ -46,7 +46,6 @@ COMMAND_TIMEOUT_S: Final = 1.5
 STATUS_POLL_PERIOD_S: Final = 2.0
 # ZMTP heartbeats so that a robot that drops off the Wi-Fi (no FIN) is re-dialled.
 HEARTBEAT_IVL_MS: Final = 1000
-STREAM_MAXMSGSIZE_BYTES: Final = 1 << 20
 HEARTBEAT_TIMEOUT_MS: Final = 3000
 RECONNECT_IVL_MS: Final = 100
 RECONNECT_IVL_MAX_MS: Final = 1000
@@ -274,10 +273,9 @@ class RobotLink:
         sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
         sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
         sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
+        sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
         # A pose is ~300 B and a health message a few kB: libzmq drops a peer that sends a
         # frame this large instead of buffering it.
-        sock.setsockopt(zmq.MAXMSGSIZE, STREAM_MAXMSGSIZE_BYTES)
-        sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
         sock.setsockopt(zmq.SUBSCRIBE, POSE_TOPIC)
         sock.setsockopt(zmq.SUBSCRIBE, HEALTH_TOPIC)
