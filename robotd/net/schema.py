@@ -57,6 +57,12 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _placed(robot: str, seq: int, t: float, x: float, y: float, theta: float) -> dict[str, Any]:
+    """The fields a pose and a truth share, in the contract's order."""
+    return {"v": SCHEMA_VERSION, "robot": robot, "seq": seq, "t": t,
+            "x": float(x), "y": float(y), "theta": float(theta)}  # fmt: skip
+
+
 def pose_message(
     *,
     robot: str,
@@ -83,13 +89,7 @@ def pose_message(
     if len(cov) != 9:
         raise ValueError(f"cov must have 9 entries (3x3 row-major), got {len(cov)}")
     return {
-        "v": SCHEMA_VERSION,
-        "robot": robot,
-        "seq": seq,
-        "t": t,
-        "x": float(x),
-        "y": float(y),
-        "theta": float(theta),
+        **_placed(robot, seq, t, x, y, theta),
         "vx": float(vx),
         "vy": float(vy),
         "omega": float(omega),
@@ -112,13 +112,7 @@ def truth_message(
     if source not in TRUTH_SOURCES:
         raise ValueError(f"truth source must be one of {TRUTH_SOURCES}, got {source!r}")
     return {
-        "v": SCHEMA_VERSION,
-        "robot": robot,
-        "seq": seq,
-        "t": t,
-        "x": float(x),
-        "y": float(y),
-        "theta": float(wrap_angle(theta)),
+        **_placed(robot, seq, t, x, y, wrap_angle(theta)),
         "source": source,
     }
 
