@@ -25,11 +25,13 @@ from robotd.errors import RobotdError
 from robotd.monitor.messages import (
     HEALTH_TOPIC,
     POSE_TOPIC,
+    TRUTH_TOPIC,
     BadMessageError,
     check_connect_endpoint,
     check_health,
     check_pose,
     check_reply,
+    check_truth,
     decode_json,
 )
 from robotd.net.commands import send_when_ready
@@ -134,6 +136,7 @@ class LinkStats:
 
     n_pose: int = 0
     n_health: int = 0
+    n_truth: int = 0
     n_bad: int = 0
     n_other: int = 0
     n_restarts: int = 0
@@ -160,6 +163,7 @@ class RobotLink:
     pose_rx_s: float | None = None
     health: dict[str, Any] | None = None
     health_rx_s: float | None = None
+    truth: dict[str, Any] | None = None  # the robot's true pose, where something publishes it
     status: dict[str, Any] | None = None
     status_error: str | None = None
     pose_version: int = 0
@@ -247,6 +251,9 @@ class RobotLink:
                 self.name = pose["robot"]
                 self.stats.n_pose += 1
                 self.pose_version += 1
+            elif topic == TRUTH_TOPIC:
+                self.truth = check_truth(decode_json(payload, "truth payload"))
+                self.stats.n_truth += 1  # it goes to the page with the next pose
             elif topic == HEALTH_TOPIC:
                 self.health = check_health(decode_json(payload, "health payload"))
                 self.health_rx_s = self.clock()
@@ -267,7 +274,7 @@ class RobotLink:
                 )
 
     async def run_stream(self) -> None:
-        """Subscribe to pose and health until cancelled; ZeroMQ re-dials a lost robot."""
+        """Subscribe to pose, health and truth until cancelled; ZeroMQ re-dials a lost robot."""
         sock = self.ctx.socket(zmq.SUB)
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
@@ -279,6 +286,7 @@ class RobotLink:
         sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
         sock.setsockopt(zmq.SUBSCRIBE, POSE_TOPIC)
         sock.setsockopt(zmq.SUBSCRIBE, HEALTH_TOPIC)
+        sock.setsockopt(zmq.SUBSCRIBE, TRUTH_TOPIC)
         try:
             sock.connect(self.pub_endpoint)
             while True:

@@ -17,6 +17,8 @@ from robotd.errors import ConfigError, RobotdError
 SCHEMA_VERSION: Final = 1
 POSE_TOPIC: Final = b"pose"
 HEALTH_TOPIC: Final = b"health"
+TRUTH_TOPIC: Final = b"truth"  # where the robot really is (simulator or global camera)
+TRUTH_SOURCES: Final = ("sim", "global_camera")
 # The commands the page may send (the schema's commands); anything else is refused here,
 # before it reaches a robot.
 ALLOWED_COMMANDS: Final = frozenset(
@@ -95,6 +97,23 @@ def check_pose(msg: Any) -> dict[str, Any]:
     if "cell_p" in msg:
         _number(msg, "cell_p", nullable=True)
     # Fields the contract does not name are passed on to the page, which cannot read NaN.
+    checked: dict[str, Any] = _finite_or_null(msg)
+    return checked
+
+
+def check_truth(msg: Any) -> dict[str, Any]:
+    """Validate a ``truth`` message (x, y m, theta rad, t unix s; ``source`` sim or
+    global_camera) and return it; BadMessageError names the first bad field."""
+    msg = _header(msg, "truth")
+    seq = msg.get("seq")
+    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+        raise BadMessageError(f"field 'seq' must be a non-negative integer, got {seq!r:.40}")
+    for key in ("t", "x", "y", "theta"):
+        _number(msg, key)
+    if msg.get("source") not in TRUTH_SOURCES:
+        raise BadMessageError(
+            f"field 'source' must be one of {', '.join(TRUTH_SOURCES)}, got {msg.get('source')!r:.40}"
+        )
     checked: dict[str, Any] = _finite_or_null(msg)
     return checked
 

@@ -3,8 +3,10 @@
 Server -> page messages (JSON text frames):
 
 - ``hello``: ``{"type": "hello", "map": {...}, "links": [summary...], "poses": {id: pose},
-  "events": [...], "trail_s": s}`` once per connection;
-- ``poses``: ``{"type": "poses", "poses": {link_id: pose}}`` at most ``push_rate_hz``;
+  "truths": {id: truth}, "events": [...], "trail_s": s}`` once per connection;
+- ``poses``: ``{"type": "poses", "poses": {link_id: pose}, "truths": {link_id: truth}}``
+  at most ``push_rate_hz`` (``truths``: the robots whose true pose is published, e.g. by
+  ``robotd sim``; the page draws it as a ghost);
 - ``link``: ``{"type": "link", "link": summary, "events": [new events]}`` on any change;
 - ``reply``: ``{"type": "reply", "id", "link", "cmd", "ok", "reply" | "error"}`` to the
   page that sent the command.
@@ -226,6 +228,7 @@ class MonitorServer:
             "map": self.map,
             "links": [link.summary() for link in self.links.values()],
             "poses": {k: lk.pose for k, lk in self.links.items() if lk.pose is not None},
+            "truths": {k: lk.truth for k, lk in self.links.items() if lk.truth is not None},
             "events": events,
             "trail_s": self.trail_s,
         }
@@ -314,12 +317,14 @@ class MonitorServer:
         seen_state = {k: "" for k in self.links}
         seen_events = {k: 0 for k in self.links}
         while True:
-            poses = {}
+            poses, truths = {}, {}
             for k, link in self.links.items():
                 state = link.check_state()
                 if link.pose_version != seen_pose[k] and link.pose is not None:
                     seen_pose[k] = link.pose_version
                     poses[k] = link.pose
+                    if link.truth is not None:
+                        truths[k] = link.truth
                 if link.version != seen_version[k] or state != seen_state[k]:
                     seen_version[k], seen_state[k] = link.version, state
                     new = link.n_events - seen_events[k]
@@ -329,7 +334,7 @@ class MonitorServer:
                         {"type": "link", "link": link.summary(), "events": events}
                     )
             if poses:
-                await self._broadcast({"type": "poses", "poses": poses})
+                await self._broadcast({"type": "poses", "poses": poses, "truths": truths})
             await asyncio.sleep(self.push_period_s)
 
 

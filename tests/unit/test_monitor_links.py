@@ -96,6 +96,17 @@ async def test_bad_messages_are_counted_and_told_not_swallowed(ctx: zmq.asyncio.
     assert link.pose is not None and link.pose["theta"] != "north"  # the good one is kept
 
 
+async def test_a_truth_is_kept_for_the_page_and_a_bad_one_counted(ctx: zmq.asyncio.Context) -> None:
+    from robotd.net.schema import truth_message
+
+    link = RobotLink("r0", "tcp://127.0.0.1:5556", "tcp://127.0.0.1:5557", ctx, clock=Clock())
+    truth = truth_message(robot="r0", seq=0, t=1.0, x=1.0, y=2.0, theta=0.1, source="sim")
+    link.handle(b"truth", json.dumps(truth).encode())
+    link.handle(b"truth", json.dumps({**truth, "source": "guess"}).encode())
+    assert link.truth == truth and link.stats.n_truth == 1 and link.stats.n_bad == 1
+    assert any("bad truth message (#1)" in e["text"] for e in link.events)
+
+
 async def test_a_restart_is_noticed_by_seq_going_back(ctx: zmq.asyncio.Context) -> None:
     link = RobotLink("r0", "tcp://127.0.0.1:5556", "tcp://127.0.0.1:5557", ctx, clock=Clock())
     link.handle(b"pose", pose_bytes(500))

@@ -19,10 +19,11 @@ from robotd.monitor.messages import (
     check_health,
     check_pose,
     check_reply,
+    check_truth,
     decode_json,
     derive_command_endpoint,
 )
-from robotd.net.schema import load_schema, pose_message
+from robotd.net.schema import load_schema, pose_message, truth_message
 from tests.browser.fake_robot import FakeRobot
 
 
@@ -200,3 +201,14 @@ def test_a_huge_integer_or_an_unchecked_nan_cannot_break_the_stream() -> None:
     checked = check_pose(msg)
     assert checked["extra"] is None
     json.dumps(checked, allow_nan=False)
+
+
+def test_a_daemons_truth_passes_and_a_bad_one_is_refused_by_name() -> None:
+    msg = truth_message(robot="r1", seq=4, t=1.7e9, x=2.0, y=3.0, theta=0.5, source="sim")
+    assert check_truth(json.loads(json.dumps(msg))) == msg
+    with pytest.raises(BadMessageError, match="'source' must be one of sim, global_camera"):
+        check_truth({**msg, "source": "cnn"})
+    with pytest.raises(BadMessageError, match="'x'"):
+        check_truth({**msg, "x": float("nan")})
+    with pytest.raises(BadMessageError, match="'seq'"):
+        check_truth({**msg, "seq": -1})

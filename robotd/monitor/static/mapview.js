@@ -75,6 +75,7 @@
       this.drawMetreGrid(c);
       if (this.showCells && this.map.grid) this.drawCells(c);
       this.drawMarkings(c);
+      for (const r of this.robots.values()) if (r.truth) this.drawTruth(c, r);
       for (const r of this.robots.values()) if (r.pose) this.drawRobot(c, r, now);
       const g = this.drag || this.goal;
       if (g) this.drawGoal(c, g);
@@ -209,6 +210,24 @@
         c.fillStyle = color;
         c.fillRect(sx, sy, w * this.scale, d * this.scale);
       }
+    }
+
+    // Where the robot really is (robotd sim's world, or a global camera): a dashed ghost
+    // with its heading, under the estimate, so the gap between the two is what one sees.
+    drawTruth(c, r) {
+      const t = r.truth;
+      const [sx, sy] = this.toScreen(t.x, t.y);
+      const rr = Math.max(5, ROBOT_RADIUS_M * this.scale);
+      c.save();
+      c.strokeStyle = "rgba(255,255,255,0.85)";
+      c.lineWidth = 1.5;
+      c.setLineDash([4, 3]);
+      c.beginPath();
+      c.arc(sx, sy, rr, 0, 2 * Math.PI);
+      c.stroke();
+      c.setLineDash([]);
+      this.line(c, sx, sy, sx + Math.cos(t.theta) * rr * 1.8, sy - Math.sin(t.theta) * rr * 1.8);
+      c.restore();
     }
 
     drawRobot(c, r, now) {

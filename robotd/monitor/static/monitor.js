@@ -59,8 +59,12 @@
     else if (selected === summary.id) select(selected);
   }
 
-  function onPoses(poses) {
+  function onPoses(poses, truths) {
     const now = performance.now();
+    for (const [id, t] of Object.entries(truths || {})) {
+      const r = view.robots.get(id);
+      if (r) r.truth = t; // drawn as a ghost under the estimate
+    }
     for (const [id, p] of Object.entries(poses)) {
       const r = view.robots.get(id);
       if (!r) continue;
@@ -105,8 +109,8 @@
       msg.links.forEach((l, i) => ensureRobot(l.id, i));
       for (const l of msg.links) onLink(l, []);
       for (const e of msg.events) panel.log(e.level, e.text, e.t);
-      onPoses(msg.poses);
-    } else if (msg.type === "poses") onPoses(msg.poses);
+      onPoses(msg.poses, msg.truths);
+    } else if (msg.type === "poses") onPoses(msg.poses, msg.truths);
     else if (msg.type === "link") onLink(msg.link, msg.events);
     else if (msg.type === "reply") onReply(msg);
     else panel.log("error", `unknown message type ${msg.type} from the monitor server`);
