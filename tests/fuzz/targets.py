@@ -31,6 +31,7 @@ from robotd.monitor.messages import (
     check_health,
     check_pose,
     check_reply,
+    check_truth,
     decode_json,
 )
 from robotd.net.schema import CommandLimits, command_table, parse_command
@@ -232,16 +233,17 @@ def dataset(data: bytes) -> None:
 
 def monitor(data: bytes) -> None:
     """What the base-station monitor reads from robots and pages: ``decode_json`` and then
-    each of ``check_pose``, ``check_health``, ``check_reply``, ``check_command``.
+    each of ``check_pose``, ``check_health``, ``check_truth``, ``check_reply``,
+    ``check_command``.
 
-    Documented error: BadMessageError. Also a crash: a pose, health or reply the checks
+    Documented error: BadMessageError. Also a crash: a pose, health, truth or reply the checks
     pass that the page's JSON encoder (``allow_nan=False``) cannot send.
     """
     try:
         value = decode_json(data, "fuzz")
     except BadMessageError:
         return
-    for check in (check_pose, check_health, check_reply):
+    for check in (check_pose, check_health, check_truth, check_reply):
         try:
             out = check(value)
         except BadMessageError:
