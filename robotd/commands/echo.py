@@ -1,4 +1,7 @@
-"""`robotd echo`: print the pose / health / cnn stream of a daemon.
+"""`robotd echo`: print the pose / health / cnn / markers / truth stream of a daemon.
+
+The pose, health and truth messages are read as robotd.client reads them (a message
+that breaks the contract counts as malformed); cnn and markers by their header.
 
 One line per message (``--raw``: the topic and the JSON exactly as received), until
 ``--count`` messages or ``--duration`` seconds or Ctrl-C; then a summary of what arrived
@@ -18,6 +21,8 @@ from typing import Any
 import zmq
 
 from robotd import untrusted_json
+from robotd.client import BadMessageError, parse_message
+from robotd.client.robot import TOPICS as CLIENT_TOPICS
 from robotd.commands.common import add_json_argument, print_json_line, print_table
 from robotd.net.schema import SCHEMA_VERSION, TOPICS
 
@@ -53,6 +58,11 @@ def format_message(topic: str, msg: dict[str, Any]) -> str:
             f"theta={math.degrees(msg['theta']):.1f}° v=({msg['vx']:.2f}, {msg['vy']:.2f}) m/s "
             f"omega={msg['omega']:.2f} rad/s σ=({sx:.3f}, {sy:.3f} m, {math.degrees(st):.1f}°) "
             f"src={msg['source']}{cell}"
+        )
+    if topic == "truth":
+        return (
+            f"truth #{msg['seq']} x={msg['x']:.3f} y={msg['y']:.3f} m "
+            f"theta={math.degrees(msg['theta']):.1f}° source={msg['source']}"
         )
     if topic == "health":
         return f"health #{msg['seq']} {msg['status']} (motion {msg['motion']['mode']})"
@@ -128,6 +138,12 @@ def run(args: argparse.Namespace) -> int:
             if not isinstance(msg, dict) or msg.get("v") != SCHEMA_VERSION:
                 tally.malformed += 1
                 continue
+            if topic in CLIENT_TOPICS:
+                try:
+                    parse_message(topic, parts[1])  # the contract, as robotd.client reads it
+                except BadMessageError:
+                    tally.malformed += 1
+                    continue
             total += 1
             tally.add(topic, msg, now_ns)
             if args.quiet:

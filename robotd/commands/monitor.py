@@ -21,11 +21,12 @@ import logging
 import signal
 import sys
 
+from robotd.client.commands import COMMAND_TIMEOUT_S
+from robotd.client.messages import check_connect_endpoint, derive_command_endpoint
 from robotd.commands.common import add_config_arguments, config_from_args
 from robotd.errors import ConfigError
-from robotd.monitor.links import COMMAND_TIMEOUT_S, STATUS_POLL_PERIOD_S
+from robotd.monitor.links import STATUS_POLL_PERIOD_S
 from robotd.monitor.maps import MAP_PRESETS, ROOM_PRESET, marker_room_map
-from robotd.monitor.messages import check_connect_endpoint, derive_command_endpoint
 from robotd.monitor.server import MonitorServer
 from robotd.net.security import ClientCurve
 

@@ -6,15 +6,13 @@ the marker room to scale; the page's controls reach each robot's command socket.
 See docs/MONITOR.md.
 """
 
-from robotd.monitor.links import CommandClient, RobotLink, RobotUnreachableError
+from robotd.monitor.links import RobotLink
 from robotd.monitor.maps import MAP_PRESETS, map_for
 from robotd.monitor.server import MonitorServer
 
 __all__ = [
     "MAP_PRESETS",
-    "CommandClient",
     "MonitorServer",
     "RobotLink",
-    "RobotUnreachableError",
     "map_for",
 ]

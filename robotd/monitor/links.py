@@ -10,7 +10,6 @@ REQ socket with a timeout, and a robot that comes back answers the very next req
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import time
 from collections import deque
@@ -21,8 +20,8 @@ from typing import Any, Final
 import zmq
 import zmq.asyncio
 
-from robotd.errors import RobotdError
-from robotd.monitor.messages import (
+from robotd.client.commands import COMMAND_TIMEOUT_S, CommandClient, RobotUnreachableError
+from robotd.client.messages import (
     HEALTH_TOPIC,
     POSE_TOPIC,
     TRUTH_TOPIC,
@@ -30,11 +29,9 @@ from robotd.monitor.messages import (
     check_connect_endpoint,
     check_health,
     check_pose,
-    check_reply,
     check_truth,
     decode_json,
 )
-from robotd.net.commands import send_when_ready
 from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
@@ -44,7 +41,6 @@ log = logging.getLogger(__name__)
 LINK_STALE_S: Final = 1.0
 LINK_OFFLINE_S: Final = 3.0
 # A daemon answers a command within its control period (10 ms); 1.5 s covers Wi-Fi.
-COMMAND_TIMEOUT_S: Final = 1.5
 STATUS_POLL_PERIOD_S: Final = 2.0
 # ZMTP heartbeats so that a robot that drops off the Wi-Fi (no FIN) is re-dialled.
 HEARTBEAT_IVL_MS: Final = 1000
@@ -53,81 +49,6 @@ RECONNECT_IVL_MS: Final = 100
 RECONNECT_IVL_MAX_MS: Final = 1000
 MAX_MESSAGE_BYTES: Final = 1 << 20  # a pose is ~300 B; refuse anything absurd
 MAX_EVENTS: Final = 50
-
-
-class RobotUnreachableError(RobotdError):
-    """A robot's command socket gave no (valid) reply in time."""
-
-
-class CommandClient:
-    """Sends one command at a time to a daemon's command socket; a fresh REQ per request.
-
-    ``request`` returns the daemon's reply (``{"ok": true, ...}`` or ``{"ok": false,
-    "error": ...}``) and raises RobotUnreachableError when there is no valid reply within
-    ``timeout_s`` seconds. Requests are serialised so that start-then-stop arrive in order.
-    ``curve``: this monitor's keys for a robot whose command socket uses CURVE
-    (docs/SECURITY.md); such a robot never answers a request without them.
-    """
-
-    def __init__(
-        self,
-        endpoint: str,
-        *,
-        ctx: zmq.asyncio.Context,
-        timeout_s: float = COMMAND_TIMEOUT_S,
-        curve: ClientCurve | None = None,
-    ) -> None:
-        check_connect_endpoint(endpoint)
-        self.endpoint = endpoint
-        self.timeout_s = timeout_s
-        self.curve = curve
-        self._ctx = ctx
-        self._lock = asyncio.Lock()
-        self.n_sent = 0
-        self.n_failed = 0
-
-    async def request(self, cmd: dict[str, Any]) -> dict[str, Any]:
-        """Send ``cmd`` and return the checked reply; see the class docstring for errors."""
-        async with self._lock:
-            self.n_sent += 1
-            sock = self._ctx.socket(zmq.REQ)
-            sock.setsockopt(zmq.LINGER, 0)  # an unanswered request must not hold up exit
-            try:
-                if self.curve is not None:
-                    self.curve.apply(sock)
-                sock.connect(self.endpoint)
-                try:
-                    async with asyncio.timeout(self.timeout_s):  # the send may wait too
-                        await send_when_ready(sock, json.dumps(cmd).encode("utf-8"))
-                        raw = await sock.recv()
-                except TimeoutError:
-                    raise RobotUnreachableError(
-                        f"no reply from {self.endpoint} within {self.timeout_s:g} s to "
-                        f"{cmd.get('cmd')!r} (is robotd running there, and does its "
-                        f"net.cmd_endpoint listen on an address this machine can reach? "
-                        f"{self._curve_hint()})"
-                    ) from None
-                try:
-                    return check_reply(decode_json(raw, "reply"))
-                except BadMessageError as err:
-                    raise RobotUnreachableError(f"{self.endpoint} answered badly: {err}") from err
-            except RobotUnreachableError:
-                self.n_failed += 1
-                raise
-            except zmq.ZMQError as err:
-                self.n_failed += 1
-                raise RobotUnreachableError(f"cannot talk to {self.endpoint}: {err}") from err
-            finally:
-                sock.close()
-
-    def _curve_hint(self) -> str:
-        # A CURVE handshake that fails looks exactly like silence to a REQ socket.
-        if self.curve is None:
-            return "a robot with CURVE keys answers only --curve-client-key/--curve-server-key"
-        return (
-            "with CURVE: is this monitor's public key in the robot's cmd_curve_clients, "
-            "and is --curve-server-key that robot's server.key?"
-        )
 
 
 @dataclass

@@ -30,10 +30,11 @@ from urllib.parse import urlsplit
 import zmq.asyncio
 from aiohttp import WSMsgType, web
 
+from robotd.client.commands import RobotUnreachableError
+from robotd.client.messages import BadMessageError, check_command, decode_json
 from robotd.errors import RobotdError
-from robotd.monitor.links import STATUS_POLL_PERIOD_S, RobotLink, RobotUnreachableError
+from robotd.monitor.links import STATUS_POLL_PERIOD_S, RobotLink
 from robotd.monitor.maps import map_for
-from robotd.monitor.messages import BadMessageError, check_command, decode_json
 from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)

@@ -22,10 +22,7 @@ from pathlib import Path
 from firmware_iface import codec
 from firmware_iface import messages as m
 from firmware_iface.errors import ProtocolError
-from robotd.config.loader import config_from_toml
-from robotd.errors import CommandError, ConfigError
-from robotd.markers.map import marker_map_from_toml
-from robotd.monitor.messages import (
+from robotd.client.messages import (
     BadMessageError,
     check_command,
     check_health,
@@ -34,6 +31,9 @@ from robotd.monitor.messages import (
     check_truth,
     decode_json,
 )
+from robotd.config.loader import config_from_toml
+from robotd.errors import CommandError, ConfigError
+from robotd.markers.map import marker_map_from_toml
 from robotd.net.schema import CommandLimits, command_table, parse_command
 from robotd.sim import dataset_io, recording
 from robotd.sim.recording import Recorder, parse_label

@@ -24,6 +24,7 @@ NEVER = (
     (("robotd/fusion/", "robotd/vision/"), ("robotd.sim",)),
     (("robotd/markers/",), ("robotd.sim.equirect", "robotd.sim.omni")),
     (("robotd/monitor/",), ("robotd.daemon",)),
+    (("robotd/client/",), ("robotd.daemon", "robotd.monitor")),
     (
         (
             "robotd/field.py",

@@ -11,13 +11,8 @@ from collections.abc import AsyncIterator, Callable
 import pytest
 import zmq.asyncio
 
-from robotd.monitor.links import (
-    LINK_OFFLINE_S,
-    LINK_STALE_S,
-    CommandClient,
-    RobotLink,
-    RobotUnreachableError,
-)
+from robotd.client.commands import CommandClient, RobotUnreachableError
+from robotd.monitor.links import LINK_OFFLINE_S, LINK_STALE_S, RobotLink
 from tests.browser.fake_robot import FakeRobot
 
 

@@ -1,4 +1,4 @@
-"""robotd.monitor.messages and maps: what the monitor accepts, refuses, and draws."""
+"""robotd.client.messages and maps: what the monitor accepts, refuses, and draws."""
 
 from __future__ import annotations
 
@@ -9,10 +9,7 @@ from typing import Any
 
 import pytest
 
-from robotd.errors import ConfigError
-from robotd.field import field_preset
-from robotd.monitor.maps import MAP_PRESETS, ROOM_SIZE_M, map_for, marker_room_map, room_map
-from robotd.monitor.messages import (
+from robotd.client.messages import (
     BadMessageError,
     check_command,
     check_connect_endpoint,
@@ -23,6 +20,9 @@ from robotd.monitor.messages import (
     decode_json,
     derive_command_endpoint,
 )
+from robotd.errors import ConfigError
+from robotd.field import field_preset
+from robotd.monitor.maps import MAP_PRESETS, ROOM_SIZE_M, map_for, marker_room_map, room_map
 from robotd.net.schema import load_schema, pose_message, truth_message
 from tests.browser.fake_robot import FakeRobot
 

@@ -1,8 +1,8 @@
-"""Check the daemon's messages (robotd/net/messages.schema.json) before the page draws them.
+"""Check a robot's messages (robotd/net/messages.schema.json) before base-station code uses them.
 
-The monitor trusts nothing it receives over the network: a message that breaks the
-contract is refused with a message naming the field, counted, and shown to the operator
-(never dropped in silence, never drawn half-right).
+Nothing received over the network is trusted: a message that breaks the contract is
+refused with a BadMessageError naming the field (the monitor counts it and shows it to
+the operator: never dropped in silence, never drawn half-right).
 """
 
 from __future__ import annotations
