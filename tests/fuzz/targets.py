@@ -34,6 +34,7 @@ from robotd.client.messages import (
 from robotd.config.loader import config_from_toml
 from robotd.errors import CommandError, ConfigError
 from robotd.markers.map import marker_map_from_toml
+from robotd.matchlog.reader import LogReadError, read_log
 from robotd.net.schema import CommandLimits, command_table, parse_command
 from robotd.sim import dataset_io, recording
 from robotd.sim.recording import Recorder, parse_label
@@ -255,6 +256,19 @@ def monitor(data: bytes) -> None:
         return
 
 
+def matchlog(data: bytes) -> None:
+    """A match log's bytes, as a file, through ``robotd.matchlog.reader.read_log`` (what a
+    replay reads). Documented error: LogReadError (a file cut off by a kill is not an
+    error: it reads up to its last chunk)."""
+    path = _scratch_dir() / "log.mcap"
+    path.write_bytes(data)
+    try:
+        for msg in read_log(path):
+            assert isinstance(msg.topic, str) and isinstance(msg.data, bytes)
+    except LogReadError:
+        return
+
+
 def label(data: bytes) -> None:
     """A base-station pose label for the recorder: ``robotd.sim.recording.parse_label``.
 
@@ -289,4 +303,5 @@ TARGETS: dict[str, Callable[[bytes], None]] = {
     "dataset": dataset,
     "monitor": monitor,
     "label": label,
+    "matchlog": matchlog,
 }
