@@ -25,9 +25,20 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_log_argument(parser: argparse.ArgumentParser) -> None:
+    """``--log DIR``: record the match into MCAP files in DIR (``log.dir``)."""
+    parser.add_argument(
+        "--log", metavar="DIR", help="write the match log (MCAP files) into DIR (log.dir)"
+    )
+
+
 def config_from_args(args: argparse.Namespace) -> Config:
-    """Load the config the way every command does: defaults < file < env < --set."""
-    return load_config(getattr(args, "config", None), overrides=getattr(args, "overrides", []))
+    """Load the config the way every command does: defaults < file < env < --set
+    (``--log DIR`` is ``--set log.dir=DIR``)."""
+    overrides = list(getattr(args, "overrides", []))
+    if getattr(args, "log", None):
+        overrides.append(f"log.dir={args.log}")
+    return load_config(getattr(args, "config", None), overrides=overrides)
 
 
 def add_json_argument(parser: argparse.ArgumentParser) -> None:

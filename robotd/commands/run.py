@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 
-from robotd.commands.common import add_config_arguments, config_from_args
+from robotd.commands.common import add_config_arguments, add_log_argument, config_from_args
 from robotd.config import Config
 from robotd.errors import ConfigError
 
@@ -21,6 +21,7 @@ from robotd.errors import ConfigError
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `robotd run`."""
     add_config_arguments(parser)
+    add_log_argument(parser)
     parser.add_argument(
         "--duration", type=float, default=None, metavar="S", help="stop after S seconds"
     )

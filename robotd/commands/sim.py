@@ -22,6 +22,7 @@ from typing import Any
 from robotd.commands.common import (
     add_config_arguments,
     add_json_argument,
+    add_log_argument,
     config_from_args,
     print_json_line,
     print_table,
@@ -32,6 +33,7 @@ from robotd.config import Config
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `robotd sim`."""
     add_config_arguments(parser)
+    add_log_argument(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: run until Ctrl-C)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=None, help="world seed (default [sim] seed)")

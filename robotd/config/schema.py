@@ -516,13 +516,23 @@ class SimSection:
 
 @dataclass(frozen=True)
 class LogSection:
-    """Logging to stdout (the journal under systemd).
+    """Logging to stdout (the journal under systemd), and the match log (MCAP files).
 
-    Change when: debugging (DEBUG), or to quieten the journal.
+    Change when: debugging (DEBUG), or to quieten the journal; ``dir`` to record matches
+    (``robotd run|sim --log DIR`` sets it), the sizes to fit the robot's disk.
     """
 
     level: str = opt(
         "INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), doc="least severe message logged"
+    )
+    dir: str = opt("", doc="folder of the match log's MCAP files; empty: no match log")
+    rotate_mb: float = opt(256.0, min=1.0, doc="a new log file after this many MiB")
+    rotate_s: float = opt(600.0, min=1.0, doc="a new log file after this many seconds")
+    max_total_mb: float = opt(
+        4096.0, min=1.0, doc="the folder's cap: the oldest files go first (>= rotate_mb)"
+    )
+    min_free_mb: float = opt(
+        512.0, min=0.0, doc="logging stops (health says why) while the disk has less free"
     )
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
+import json
 import logging
 import math
 import signal
@@ -45,14 +46,19 @@ from robotd.daemon.pipeline import Pipeline
 from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.supervisor import Supervisor
 from robotd.daemon.vision import VisionTask
+from robotd.matchlog.channels import COMMANDS_TOPIC
+from robotd.matchlog.open import open_match_log
+from robotd.matchlog.writer import LogWriter
 from robotd.net.commands import CommandServer
 from robotd.net.publisher import Publisher
 from robotd.net.schema import (
+    MAX_COMMAND_BYTES,
     SCHEMA_VERSION,
     TOPIC_HEALTH,
     TOPIC_POSE,
     TOPIC_TRUTH,
     CommandLimits,
+    encode,
     pose_message,
     truth_message,
 )
@@ -135,6 +141,7 @@ class Daemon:
         self.commands = CommandHandler(self)  # the command surface is the whole daemon
         self.pub: Publisher | None = None
         self.cmd: CommandServer | None = None
+        self.matchlog: LogWriter | None = None  # with log.dir: every message, as MCAP
         self.started_ns = clock.now_ns()
         self.pose_seq = 0
         self.truth_seq = 0
@@ -153,6 +160,7 @@ class Daemon:
 
     async def start(self) -> None:
         """Bind the sockets, start the simulated robot (if any) and every task."""
+        self.matchlog = await asyncio.to_thread(open_match_log, self.cfg)
         self.pub = Publisher(self.cfg.net.pub_endpoint, context=self._ctx)
         try:
             self.cmd = CommandServer(
@@ -165,6 +173,7 @@ class Daemon:
                 # a control tick due within one request's work runs before the request
                 before_request=lambda: self.motion.loop.clear_ahead(COMMAND_WORK_S),
                 serving_share=self.cfg.net.command_serving_share,
+                on_exchange=self._log_command,
             )
         except Exception:
             self.pub.close()
@@ -253,6 +262,8 @@ class Daemon:
             self.cmd.close()
         if self.pub is not None:
             self.pub.close()
+        if self.matchlog is not None:
+            await asyncio.to_thread(self.matchlog.close)  # the file's summary and footer
         if self._own_ctx:
             self._ctx.destroy(linger=0)
         if self.pinning is not None:
@@ -307,9 +318,22 @@ class Daemon:
     # --- publishing -------------------------------------------------------------------
 
     def _publish(self, topic: bytes, msg: dict[str, Any]) -> None:
-        """``msg`` on ``topic`` if the PUB socket is bound (dropped before start)."""
+        """``msg`` on ``topic`` if the PUB socket is bound (dropped before start), and into
+        the match log."""
         if self.pub is not None:
             self.pub.publish(topic, msg)
+        if self.matchlog is not None:
+            now = time.time_ns()
+            self.matchlog.write(topic.decode(), encode(msg), now, now)
+
+    def _log_command(self, request: list[bytes], reply: bytes) -> None:
+        """One command exchange into the match log (the request as text: it may be
+        anything a peer sent)."""
+        if self.matchlog is not None:
+            text = b"".join(request)[:MAX_COMMAND_BYTES].decode("utf-8", "replace")
+            payload = b'{"request":%s,"reply":%s}' % (json.dumps(text).encode(), reply)
+            now = time.time_ns()
+            self.matchlog.write(COMMANDS_TOPIC, payload, now, now)
 
     def publish_pose(self, est: PoseEstimate | None = None) -> dict[str, Any]:
         """Publish the current estimate now (also called right after a vision update)."""
@@ -332,8 +356,7 @@ class Daemon:
             cell_p=cell[1] if cell else None,
         )
         self.pose_seq += 1
-        if self.pub is not None:
-            self.pub.publish(TOPIC_POSE, msg)
+        self._publish(TOPIC_POSE, msg)
         self.health.component("publisher").tick("pose")
         return msg
 
@@ -377,6 +400,19 @@ class Daemon:
             "components": self.health.snapshot(),
         }
 
+    def _judge_match_log(self) -> None:
+        """The ``log`` health component: how the match log is doing (absent without one)."""
+        if self.matchlog is None:
+            return
+        comp, st = self.health.component("log"), self.matchlog.stats
+        comp.faults.update({"dropped": st.dropped, "files_deleted": st.deleted})
+        if st.error is not None:
+            comp.degraded(f"match log stopped: {st.error}")  # the robot runs on
+        elif st.dropped:
+            comp.degraded(f"match log dropped {st.dropped} messages (the disk is too slow)")
+        else:
+            comp.ok()
+
     def pipeline_alive(self) -> bool:
         """The control loop and the pose publisher both ticked within PIPELINE_STALL_S."""
         now = self.clock.now_ns()
@@ -408,8 +444,8 @@ class Daemon:
                 log.error("pipeline stalled: withholding the systemd watchdog ping")
             if tick >= next_health:
                 next_health = tick + int(1e9 / self.cfg.net.health_rate_hz) - loop.period_ns // 2
-                if self.pub is not None:
-                    self.pub.publish(TOPIC_HEALTH, self.health_message())
+                self._judge_match_log()
+                self._publish(TOPIC_HEALTH, self.health_message())
                 self.health_seq += 1
                 status = self.health.status_line()
                 if status != self._last_status:

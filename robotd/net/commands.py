@@ -95,6 +95,8 @@ class CommandServer(ClosingContext):
     control tick that is about due run first (a request holds the loop for up to ~0.6 ms,
     a ``status`` the longest), so a flood of requests cannot push the ticks late.
     ``serving_share``: the most of the loop's time requests may take (ServingBudget).
+    ``on_exchange(request_frames, reply)`` is called after each reply (the match log); what
+    it raises is logged, never passed on.
     Raises ConfigError when the endpoint cannot be bound.
     """
 
@@ -108,8 +110,10 @@ class CommandServer(ClosingContext):
         security: CommandSecurity | None = None,
         before_request: BeforeRequest | None = None,
         serving_share: float = 1.0,
+        on_exchange: Callable[[list[bytes], bytes], None] | None = None,
     ) -> None:
         self._handler = handler
+        self._on_exchange = on_exchange
         self._before_request = before_request
         self.budget = ServingBudget(serving_share)
         self._limits = limits or CommandLimits()
@@ -168,6 +172,11 @@ class CommandServer(ClosingContext):
                 await self._before_request()
             t0 = time.monotonic()
             reply = await self._reply_to(parts)
+            if self._on_exchange is not None:
+                try:
+                    self._on_exchange(parts, reply)
+                except Exception:
+                    log.exception("the command exchange hook failed")
             try:
                 # ROUTER never blocks: a reply to a peer that is gone (or not reading) is
                 # dropped by libzmq, not raised.

@@ -115,7 +115,8 @@ async def test_goto_moves_the_simulated_robot_to_the_goal(no_model: Daemon) -> N
 
 async def test_the_simulated_truth_is_published_beside_the_pose(no_model: Daemon) -> None:
     """`truth` (source sim) at the pose rate, where the simulated world has the robot."""
-    jsonschema = pytest.importorskip("jsonschema")
+    # importing jsonschema takes ~0.3 s: not on the loop the daemon runs on
+    jsonschema = await asyncio.to_thread(pytest.importorskip, "jsonschema")
     d = no_model
     assert d.pub is not None and d.sim is not None
     sub = d._ctx.socket(zmq.SUB)
@@ -126,16 +127,45 @@ async def test_the_simulated_truth_is_published_beside_the_pose(no_model: Daemon
         msgs = [json.loads((await within(sub.recv_multipart(), WAIT_S))[1]) for _ in range(20)]
     finally:
         sub.close()
-    check = jsonschema.Draft202012Validator(
-        {"$ref": "#/$defs/truth", "$defs": load_schema()["$defs"]}
-    )
-    for msg in msgs:
-        check.validate(msg)
+
+    def validate_all() -> None:  # compiling the schema takes a while: off the loop
+        check = jsonschema.Draft202012Validator(
+            {"$ref": "#/$defs/truth", "$defs": load_schema()["$defs"]}
+        )
+        for msg in msgs:
+            check.validate(msg)
+
+    await asyncio.to_thread(validate_all)
     assert {m["source"] for m in msgs} == {"sim"}
     seqs = [m["seq"] for m in msgs]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     x, y, _ = d.sim.pose  # the robot stands: the last truth is where the world has it
     assert math.hypot(msgs[-1]["x"] - x, msgs[-1]["y"] - y) < 0.01
+
+
+async def test_the_match_log_holds_what_was_published_and_each_command(tmp_path: Path) -> None:
+    """`--log DIR`: the published messages and the command exchanges, as MCAP."""
+    from robotd.matchlog.reader import LogContents, read_log
+
+    cfg = sim_config(f"vision.model={tmp_path / 'absent.onnx'}", f"log.dir={tmp_path / 'log'}")
+    async with _running(cfg) as d:
+        await until(lambda: d.pose_seq > 50 and d.health_seq > 1, what="poses and health")
+        assert (await cmd(d, cmd="status"))["ok"]
+        assert not (await cmd(d, cmd="goto", x="far"))["ok"]  # a refused one is logged too
+        assert d.health.component("log").state == "ok"
+    published = d.pose_seq  # after the stop: every pose there was
+    (path,) = sorted((tmp_path / "log").glob("robotd-*.mcap"))
+    info = LogContents(path)
+    msgs = list(read_log(path, info))
+    assert not info.truncated  # the daemon's stop finished the file
+    topics = {m.topic for m in msgs}
+    assert {"pose", "health", "truth", "commands"} <= topics
+    assert info.channels["pose"] == "robotd.pose"
+    poses = [json.loads(m.data) for m in msgs if m.topic == "pose"]
+    assert len(poses) == published and [p["seq"] for p in poses] == list(range(published))
+    exchanges = [json.loads(m.data) for m in msgs if m.topic == "commands"]
+    assert [json.loads(e["request"])["cmd"] for e in exchanges] == ["status", "goto"]
+    assert exchanges[0]["reply"]["ok"] and not exchanges[1]["reply"]["ok"]
 
 
 async def test_camera_gone_and_back(no_model: Daemon) -> None:

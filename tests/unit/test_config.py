@@ -163,3 +163,22 @@ def test_values_no_setting_can_mean_are_refused(override: str, needle: str) -> N
     with pytest.raises(ConfigError) as info:
         load_config(env={}, overrides=[override])
     assert needle in str(info.value)
+
+
+def test_the_log_flag_is_the_log_dir_setting(tmp_path) -> None:
+    import argparse
+
+    from robotd.commands.common import config_from_args
+    from robotd.matchlog.open import open_match_log
+
+    args = argparse.Namespace(config=None, overrides=["log.rotate_mb=8"], log=str(tmp_path / "m"))
+    cfg = config_from_args(args)
+    assert cfg.log.dir == str(tmp_path / "m") and cfg.log.rotate_mb == 8.0
+    args.overrides = ["log.rotate_mb=64", "log.max_total_mb=32"]
+    with pytest.raises(ConfigError, match="max_total_mb = 32 is below rotate_mb = 64"):
+        open_match_log(config_from_args(args))
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    args.log, args.overrides = str(blocker / "sub"), []
+    with pytest.raises(ConfigError, match="cannot make the match log's folder"):
+        open_match_log(config_from_args(args))
