@@ -43,9 +43,28 @@ from robotd.client.messages import (
 from robotd.net.security import ClientCurve
 
 MAX_MESSAGE_BYTES: Final = 1 << 20  # a pose is ~300 B, a health message a few kB
+# ZMTP heartbeats, so that a robot that drops off the Wi-Fi (no FIN) is re-dialled.
 HEARTBEAT_IVL_MS: Final = 1000
 HEARTBEAT_TIMEOUT_MS: Final = 3000
+RECONNECT_IVL_MS: Final = 100
+RECONNECT_IVL_MAX_MS: Final = 1000
 TOPICS: Final = ("pose", "health", "truth")
+
+
+def stream_socket(ctx: zmq.asyncio.Context, topics: tuple[str, ...]) -> zmq.asyncio.Socket:
+    """A SUB socket for a robot's ``topics`` (not yet connected): no linger, ZMTP
+    heartbeats, quick re-dials, and a peer that sends a frame over MAX_MESSAGE_BYTES
+    dropped instead of buffered."""
+    sock = ctx.socket(zmq.SUB)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
+    sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
+    sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
+    sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
+    sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
+    for t in topics:
+        sock.setsockopt(zmq.SUBSCRIBE, t.encode())
+    return sock
 
 
 @dataclass(frozen=True)
@@ -208,13 +227,7 @@ class RobotClient:
         for t in wanted:
             if t not in TOPICS:
                 raise ValueError(f"topic {t!r} is not one of {', '.join(TOPICS)}")
-        sock = self._ctx.socket(zmq.SUB)
-        sock.setsockopt(zmq.LINGER, 0)
-        sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
-        sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
-        sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
-        for t in wanted:
-            sock.setsockopt(zmq.SUBSCRIBE, t.encode())
+        sock = stream_socket(self._ctx, wanted)
         try:
             sock.connect(self.pub_endpoint)
             while True:

@@ -32,6 +32,7 @@ from robotd.client.messages import (
     check_truth,
     decode_json,
 )
+from robotd.client.robot import stream_socket
 from robotd.net.security import ClientCurve
 
 log = logging.getLogger(__name__)
@@ -42,12 +43,6 @@ LINK_STALE_S: Final = 1.0
 LINK_OFFLINE_S: Final = 3.0
 # A daemon answers a command within its control period (10 ms); 1.5 s covers Wi-Fi.
 STATUS_POLL_PERIOD_S: Final = 2.0
-# ZMTP heartbeats so that a robot that drops off the Wi-Fi (no FIN) is re-dialled.
-HEARTBEAT_IVL_MS: Final = 1000
-HEARTBEAT_TIMEOUT_MS: Final = 3000
-RECONNECT_IVL_MS: Final = 100
-RECONNECT_IVL_MAX_MS: Final = 1000
-MAX_MESSAGE_BYTES: Final = 1 << 20  # a pose is ~300 B; refuse anything absurd
 MAX_EVENTS: Final = 50
 
 
@@ -196,18 +191,7 @@ class RobotLink:
 
     async def run_stream(self) -> None:
         """Subscribe to pose, health and truth until cancelled; ZeroMQ re-dials a lost robot."""
-        sock = self.ctx.socket(zmq.SUB)
-        sock.setsockopt(zmq.LINGER, 0)
-        sock.setsockopt(zmq.RECONNECT_IVL, RECONNECT_IVL_MS)
-        sock.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
-        sock.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
-        sock.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
-        # A pose is ~300 B and a health message a few kB: libzmq drops a peer that sends a
-        # frame this large instead of buffering it.
-        sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
-        sock.setsockopt(zmq.SUBSCRIBE, POSE_TOPIC)
-        sock.setsockopt(zmq.SUBSCRIBE, HEALTH_TOPIC)
-        sock.setsockopt(zmq.SUBSCRIBE, TRUTH_TOPIC)
+        sock = stream_socket(self.ctx, ("pose", "health", "truth"))
         try:
             sock.connect(self.pub_endpoint)
             while True:
