@@ -17,6 +17,10 @@ the same methods in simulated time, as fast as the CPU allows. What it decides:
   then the compass heading, then the CNN fix (:meth:`Pipeline.vision_result`); the line
   fit comes last (:meth:`Pipeline.line_fix`), after the CNN fix it is checked against;
   every fix is applied at its capture time (the filter replays what came after);
+- **pose fixes** (the markers), at their capture time after the feed up to it
+  (:meth:`Pipeline.pose_fix`); **the operator's word**: a placement restarts the filter
+  (:meth:`Pipeline.set_pose`), the heading button is a heading-only fix that wins over a
+  confident filter (:meth:`Pipeline.heading_button`);
 - **motion**: each control tick flushes the feed, tells the gate how sure the pose is and
   steps :class:`~robotd.control.motion.MotionController` (velocity / goto, limiter, safety
   gate) from the estimate at that tick (:meth:`Pipeline.control`).
