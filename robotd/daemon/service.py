@@ -368,7 +368,7 @@ class Daemon:
         """
         if self.sim is None:
             return None
-        x, y, theta = self.sim.pose
+        x, y, theta = self.sim.latest_pose  # never waits on the simulation's lock
         msg = truth_message(
             robot=self.cfg.robot.name, seq=self.truth_seq, t=time.time(), x=x, y=y,
             theta=theta, source="sim",

@@ -185,6 +185,11 @@ class SimRobotProcess:
         x, y, th = self._truth()[:3]
         return x, y, th
 
+    @property
+    def latest_pose(self) -> tuple[float, float, float]:
+        """The same: reading the shared memory never waits on the child."""
+        return self.pose
+
     async def start(self) -> None:
         """Start the child and wait until its MCU pty exists (idempotent)."""
         if self._proc.pid is not None:

@@ -67,6 +67,12 @@ class SimHardware(Protocol):
         """Ground truth (x, y, θ)."""
         ...
 
+    @property
+    def latest_pose(self) -> tuple[float, float, float]:
+        """Ground truth as of the newest physics step, without waiting on the simulation
+        (the event loop reads it for the truth topic)."""
+        ...
+
     async def start(self) -> None:
         """Start the simulation."""
 
@@ -197,6 +203,17 @@ class SimRobot:
         with self._lock:
             x, y, th = self.world.pose
         return float(x), float(y), float(th)
+
+    @property
+    def latest_pose(self) -> tuple[float, float, float]:
+        """Ground truth after the newest physics step, without the world's lock: the
+        physics thread holds it through a whole catch-up (hundreds of ms on a loaded
+        host), and the event loop must not wait for that. Before the first step: ``pose``."""
+        poses = self._poses  # appending and reading a deque's end are atomic
+        if not poses:
+            return self.pose
+        _t, x, y, th = poses[-1]
+        return x, y, th
 
     # --- lifecycle ----------------------------------------------------------------------
 
