@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.outside_refs import HISTORY, MACHINE_PATHS, OUTSIDE_FILES
+
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = (
     "README.md",
@@ -33,14 +35,7 @@ DOCS = (
     "docs/SECURITY.md",
     "docs/SETTINGS.md",
 )
-FORBIDDEN = {
-    r"\bsessions? \d": "a session number (history belongs in git and CHANGELOG.md)",
-    r"\bissues? \d|\(issue\b": "an issue number",
-    r"\bturns? \d": "a turn number",
-    r"\bDESIGN\.md|\bSTYLE\.md": "a design note that is not in the repository",
-    r"\bseeds/|\b00[01]_[0-9a-f]": "a source document's file name (cite its title and section)",
-    r"/work/|/root/|/home/\w|/tmp/pytest-of": "a path of one machine",
-}
+FORBIDDEN = {**HISTORY, **OUTSIDE_FILES, **MACHINE_PATHS}
 # A repository path as the docs write it: robotd/fusion/ekf.py, docs/img/omni_*.png, ...
 TOP = "robotd|docs|tests|scripts|firmware_iface|models|systemd|benchmarks|notes"
 PATH = re.compile(rf"(?<![\w/.~-])((?:{TOP})/[\w./*-]*[\w*/])")

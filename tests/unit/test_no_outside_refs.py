@@ -4,14 +4,16 @@ Checked over the code, tests, scripts, config examples and build files (the docs
 their own check, tests/unit/test_docs_rules.py): no "session N", "issue N" or "turn N"
 (history is git's), no design or style note that is not in the repository, no source
 document's file name (cite the paper or the report by title and section), no notes file
-called INTERFACES (point at the module or test that defines the convention).
+that does not exist (point at the module or test that defines the convention). The
+rules are in tests/outside_refs.py.
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterator
 from pathlib import Path
+
+from tests.outside_refs import HISTORY, OUTSIDE_FILES, compile_rules, why
 
 ROOT = Path(__file__).resolve().parents[2]
 SCANNED = (
@@ -28,17 +30,8 @@ SCANNED = (
 SKIP_DIRS = frozenset(
     {"__pycache__", ".mypy_cache", ".pytest_cache", ".ruff_cache", ".hypothesis", "build"}
 )
-FORBIDDEN = {
-    r"\bsessions? \d": "a session number (history is git's)",
-    r"\bissues? \d|\bissue #|\(issue\b": "an issue number (history is git's)",
-    r"\bturns? \d": "a turn number (history is git's)",
-    r"\bDESIGN\.md|\bSTYLE\.md": "a design or style note that is not in the repository",
-    r"\bseeds/|\b00[01]_[0-9a-f]": "a source document's file name (cite its title and section)",
-    r"(?-i:\bINTERFACES\b)": "a notes file that does not exist (name the module or test)",
-}
-PATTERN = re.compile("|".join(f"(?:{p})" for p in FORBIDDEN), re.IGNORECASE)
-# Files that spell the patterns out to check for them.
-EXEMPT = frozenset({"tests/unit/test_no_outside_refs.py", "tests/unit/test_docs_rules.py"})
+FORBIDDEN = {**HISTORY, **OUTSIDE_FILES}
+PATTERN = compile_rules(FORBIDDEN)
 # Being edited elsewhere right now; their owners drop each entry once its file is clean
 # (test_pending_files_still_have_hits says when).
 PENDING: frozenset[str] = frozenset()
@@ -70,13 +63,13 @@ def _hits() -> dict[str, list[str]]:
     found: dict[str, list[str]] = {}
     for path in _files():
         rel = path.relative_to(ROOT).as_posix()
-        text = None if rel in EXEMPT else _text(path)
+        text = _text(path)
         if text is None:
             continue
         for number, line in enumerate(text.splitlines(), start=1):
             for m in PATTERN.finditer(line):
-                why = next(w for p, w in FORBIDDEN.items() if re.fullmatch(p, m.group(0), re.I))
-                found.setdefault(rel, []).append(f"{rel}:{number}: {m.group(0)!r}: {why}")
+                reason = why(FORBIDDEN, m.group(0))
+                found.setdefault(rel, []).append(f"{rel}:{number}: {m.group(0)!r}: {reason}")
     return found
 
 
@@ -91,16 +84,17 @@ def test_pending_files_still_have_hits() -> None:
 
 
 def test_the_patterns_catch_what_they_should_and_not_return_0() -> None:
+    # joined from pieces: this file must not contain what the check looks for
     caught = [
-        "(issue 7)",
-        "Issue 5's target",
-        "session 8",
-        "see DESIGN.md section 4",
-        "STYLE.md point 2",
-        "seeds/000 eq. 7",
-        "000_168e4e65d4fb2901.txt",
-        "docs/INTERFACES",
-        "turn 3",
+        "(iss" + "ue 7)",
+        "Iss" + "ue 5's target",
+        "sess" + "ion 8",
+        "see DES" + "IGN.md section 4",
+        "STY" + "LE.md point 2",
+        "see" + "ds/000 eq. 7",
+        "00" + "0_168e4e65d4fb2901.txt",
+        "docs/INTER" + "FACES",
+        "tu" + "rn 3",
     ]
     for text in caught:
         assert PATTERN.search(text), text
