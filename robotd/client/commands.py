@@ -60,8 +60,10 @@ class CommandClient:
         self.n_sent = 0
         self.n_failed = 0
 
-    async def request(self, cmd: dict[str, Any]) -> dict[str, Any]:
-        """Send ``cmd`` and return the checked reply; see the class docstring for errors."""
+    async def request(self, cmd: dict[str, Any], timeout_s: float | None = None) -> dict[str, Any]:
+        """Send ``cmd`` and return the checked reply; see the class docstring for errors.
+        ``timeout_s``: this request's deadline (default the client's ``timeout_s``)."""
+        timeout = self.timeout_s if timeout_s is None else timeout_s
         async with self._lock:
             self.n_sent += 1
             sock = self._ctx.socket(zmq.REQ)
@@ -71,12 +73,12 @@ class CommandClient:
                     self.curve.apply(sock)
                 sock.connect(self.endpoint)
                 try:
-                    async with asyncio.timeout(self.timeout_s):  # the send may wait too
+                    async with asyncio.timeout(timeout):  # the send may wait too
                         await send_when_ready(sock, json.dumps(cmd).encode("utf-8"))
                         raw = await sock.recv()
                 except TimeoutError:
                     raise RobotUnreachableError(
-                        f"no reply from {self.endpoint} within {self.timeout_s:g} s to "
+                        f"no reply from {self.endpoint} within {timeout:g} s to "
                         f"{cmd.get('cmd')!r} (is robotd running there, and does its "
                         f"net.cmd_endpoint listen on an address this machine can reach? "
                         f"{self._curve_hint()})"

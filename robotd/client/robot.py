@@ -213,12 +213,7 @@ class RobotClient:
         Raises RobotUnreachableError when no valid reply came within ``timeout_s`` (default
         the client's ``command_timeout_s``).
         """
-        if timeout_s is None:
-            return await self.commands.request(cmd)
-        client = CommandClient(
-            self.cmd_endpoint, ctx=self._ctx, timeout_s=timeout_s, curve=self.commands.curve
-        )
-        return await client.request(cmd)
+        return await self.commands.request(cmd, timeout_s)
 
     async def messages(self, *topics: str) -> AsyncIterator[Message]:
         """The robot's ``topics`` (default pose and health) as typed messages, until the

@@ -78,7 +78,6 @@ class McuBridge:
         self._presses: int | None = None
         self.resets_seen = 0
         self.last_status: m.Status | None = None
-        self.wheel_rad_s = np.zeros(4)
         self.tx_while_down = 0
 
     @property
@@ -208,11 +207,9 @@ class McuBridge:
         # there); the MCU's clock maps to ours once the link has its offset.
         t_end = link.mcu_time_to_ns(msg.mcu_time_us) or now_ns
         tpr = link.identity.ticks_per_rev if link.identity else None
-        interval = self.pipeline.odometry_message(
+        self.pipeline.odometry_message(
             msg.mcu_time_us, msg.ticks, t_end_ns=t_end, received_ns=now_ns, ticks_per_rev=tpr
         )
-        if interval is not None:
-            self.wheel_rad_s = interval.wheel_rad_s
         gaps = self.pipeline.odometry.gaps
         if gaps > self._odometry_gaps:
             self.comp.fault("odometry_gap", gaps - self._odometry_gaps)

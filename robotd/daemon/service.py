@@ -320,11 +320,12 @@ class Daemon:
     def _publish(self, topic: bytes, msg: dict[str, Any]) -> None:
         """``msg`` on ``topic`` if the PUB socket is bound (dropped before start), and into
         the match log."""
+        data = encode(msg)  # once, for the socket and the log
         if self.pub is not None:
-            self.pub.publish(topic, msg)
+            self.pub.publish_encoded(topic, data)
         if self.matchlog is not None:
             now = time.time_ns()
-            self.matchlog.write(topic.decode(), encode(msg), now, now)
+            self.matchlog.write(topic.decode(), data, now, now)
 
     def _log_command(self, request: list[bytes], reply: bytes) -> None:
         """One command exchange into the match log (the request as text: it may be

@@ -56,9 +56,12 @@ class Publisher(ClosingContext):
 
     def publish(self, topic: bytes, payload: dict[str, Any]) -> None:
         """Queue one message; never waits. Counts drops instead of raising on a full queue."""
+        self.publish_encoded(topic, encode(payload))
+
+    def publish_encoded(self, topic: bytes, data: bytes) -> None:
+        """:meth:`publish` for a payload already encoded (:func:`robotd.net.schema.encode`)."""
         if self._closed:
             return
-        data = encode(payload)
         try:
             self._send([topic, data], flags=zmq.NOBLOCK)
         except zmq.Again:  # only if the HWM policy ever changes; PUB normally drops silently
