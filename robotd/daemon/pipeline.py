@@ -154,10 +154,6 @@ class Pipeline:
         self._next_compass_ns = 0  # capture time from which the next frame gets the compass
         self._next_fit_ns = 0  # ... and the line fit
 
-    def now_ns(self) -> int:
-        """The clock's time now (ns)."""
-        return self.clock.now_ns()
-
     # --- gyro and odometry --------------------------------------------------------------
 
     def gyro(self, sample: GyroSample) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Final
 
 from mcap.exceptions import EndOfFile
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from robotd.errors import RobotdError
@@ -92,5 +92,5 @@ def read_log(path: str | Path, contents: LogContents | None = None) -> Iterator[
                     ch.topic, info.channels.get(ch.topic, ""), rec.log_time,
                     rec.publish_time, rec.data,
                 )  # fmt: skip
-            elif type(rec).__name__ == "Header":
-                info.profile = getattr(rec, "profile", "")
+            elif isinstance(rec, Header):
+                info.profile = rec.profile
