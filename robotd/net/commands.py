@@ -51,6 +51,9 @@ LINGER_MS: Final = 0
 Handler = Callable[[Command], Awaitable[dict[str, Any]]]
 BeforeRequest = Callable[[], Awaitable[None]]
 BUDGET_WINDOW_S: Final = 0.01  # one control period at 100 Hz
+# The most serving in one turn of the event loop before the server yields to the rest of
+# the loop (its other tasks, not only the control tick, which before_request protects).
+TURN_MAX_S: Final = 0.001
 
 
 class ServingBudget:
@@ -149,13 +152,19 @@ class CommandServer(ClosingContext):
     async def serve(self) -> None:
         """Answer requests forever (cancel the task to stop).
 
-        Yields to the loop after every request, and sleeps out the rest of a window once
-        the serving budget is spent: zmq.asyncio hands out queued messages without
-        suspending, so a client that pipelines thousands of requests would otherwise hold
-        the loop (and the 100 Hz control loop) for the whole backlog.
+        Requests already queued are served in one turn of the event loop, up to
+        TURN_MAX_S of serving; then the server yields, and once the serving budget is
+        spent it sleeps out the rest of the window. zmq.asyncio hands out queued messages
+        without suspending, so a client that pipelines thousands of requests would
+        otherwise hold the loop (and the 100 Hz control loop) for the whole backlog; and
+        a server that yielded after every request would answer a backlog at one request
+        per turn of a busy loop (tens a second on a loaded host), however cheap each is.
+        ``before_request`` still runs before each one, so a control tick that is about
+        due runs first.
         A spurious EAGAIN on receive (the socket's fd woke for a peer that then failed
         its handshake, e.g. raw TCP garbage) is not a failure: nothing was received.
         """
+        turn_start = time.monotonic()
         while True:
             try:
                 frames = await self._sock.recv_multipart()
@@ -189,7 +198,14 @@ class CommandServer(ClosingContext):
             pause_s = self.budget.pause_s(now)
             if pause_s > 0.0:
                 self.budget.pauses += 1
+            elif now - turn_start < TURN_MAX_S and self._queued():
+                continue  # the next request is here already: serve it in this turn
             await asyncio.sleep(pause_s)
+            turn_start = time.monotonic()
+
+    def _queued(self) -> bool:
+        """Whether a request is waiting on the socket (a receive would not suspend)."""
+        return bool(self._sock.getsockopt(zmq.EVENTS) & zmq.POLLIN)
 
     async def _reply_to(self, parts: list[bytes]) -> bytes:
         """The encoded reply to one request, whatever it was: nothing a peer sends may end

@@ -254,3 +254,44 @@ def test_the_serving_budget_sleeps_out_a_window_once_its_share_is_spent() -> Non
     assert ServingBudget(1.0).pause_s(0.0) == 0.0
     with pytest.raises(ValueError, match="share"):
         ServingBudget(0.0)
+
+
+PIPELINED = 64
+
+
+async def test_queued_requests_are_served_in_one_turn_of_the_loop(ctx, monkeypatch) -> None:
+    """A backlog is answered a turn at a time, not a request per turn of the event loop:
+    on a busy loop the latter is tens of requests a second however cheap each one is.
+    The turn's cap is lifted here, so the count does not depend on the machine's speed."""
+    import robotd.net.commands as commands
+
+    monkeypatch.setattr(commands, "TURN_MAX_S", 10.0)
+    srv = CommandServer(ANY_PORT, Recorder(), limits=CommandLimits(), context=ctx,
+                        serving_share=1.0)  # fmt: skip
+    peer = ctx.socket(zmq.DEALER)
+    peer.setsockopt(zmq.LINGER, 0)
+    peer.connect(srv.endpoint)
+    for i in range(PIPELINED):
+        await peer.send_multipart([b"", b'{"cmd": "nope", "n": %d}' % i])
+    await wait_for_condition(srv._queued, 5.0, "the requests reaching the server")
+    await asyncio.sleep(0.05)  # the rest of the burst arrives with the first
+    turns = 0
+
+    async def count_turns() -> None:
+        nonlocal turns
+        while srv.refused < PIPELINED:
+            turns += 1
+            await asyncio.sleep(0)
+
+    ticker = asyncio.create_task(count_turns())
+    serving = asyncio.create_task(srv.serve())
+    try:
+        await within(asyncio.shield(ticker), 10.0)
+        turns_taken = turns
+    finally:
+        for task in (ticker, serving):
+            task.cancel()
+        await asyncio.gather(ticker, serving, return_exceptions=True)
+        peer.close(linger=0)
+        srv.close()
+    assert turns_taken <= PIPELINED // 4, f"{PIPELINED} queued requests took {turns_taken} turns"
