@@ -248,14 +248,21 @@ class World:
         k = min(dt_s / 60.0, 1.0)
         noise = self._rng.normal(0.0, math.sqrt(k) * 0.08, 4)
         li = self.lighting
+        # Scalar clamps, not np.clip: this runs at every physics step (500 Hz in the
+        # daemon's simulated robot), where np.clip's overhead was a third of the step.
         self.lighting = Lighting(
-            gain=float(np.clip(li.gain + noise[0] - k * (li.gain - 1.0), 0.6, 1.4)),
+            gain=_clamp(li.gain + float(noise[0]) - k * (li.gain - 1.0), 0.6, 1.4),
             gamma=li.gamma,
             white_balance=tuple(
-                float(np.clip(w + n - k * (w - 1.0), 0.85, 1.15))
+                _clamp(w + float(n) - k * (w - 1.0), 0.85, 1.15)
                 for w, n in zip(li.white_balance, noise[1:], strict=True)
             ),  # type: ignore[arg-type]
             black=li.black,
             blur_sigma=li.blur_sigma,
             noise_level=li.noise_level,
         )
+
+
+def _clamp(value: float, lo: float, hi: float) -> float:
+    """``value`` limited to [lo, hi]."""
+    return min(max(value, lo), hi)
