@@ -43,6 +43,8 @@ class Observed:
     stop_s: float | None = None  # injection -> first sample with every wheel stopped
     states: set[str] = field(default_factory=set)
     overall: set[str] = field(default_factory=set)  # the daemon's published state
+    # each component seen in a state other than ok: its first "state: reason"
+    not_ok: dict[str, str] = field(default_factory=dict)
     wall_t: list[float] = field(default_factory=list)  # published health "t" (unix s)
     gate_reasons: set[str] = field(default_factory=set)
     gate_counts: dict[str, int] = field(default_factory=dict)  # stopped samples per reason
@@ -189,6 +191,9 @@ def _sample(rig: DaemonRig, obs: Observed, t_inj: float, n_health: int) -> None:
     fresh = rig.healths_since(n_health)
     if fresh:
         obs.overall.add(fresh[-1]["state"])
+        for name, c in fresh[-1]["components"].items():
+            if c.get("state", "ok") != "ok" and name not in obs.not_ok:
+                obs.not_ok[name] = f"{c.get('state')}: {c.get('reason') or ''}"
         if not obs.wall_t or obs.wall_t[-1] != fresh[-1]["t"]:
             obs.wall_t.append(fresh[-1]["t"])
         comp = fresh[-1]["components"].get(obs.component, {})
