@@ -205,7 +205,8 @@ class CommandServer(ClosingContext):
 
     def _queued(self) -> bool:
         """Whether a request is waiting on the socket (a receive would not suspend)."""
-        return bool(self._sock.getsockopt(zmq.EVENTS) & zmq.POLLIN)
+        events = self._sock.getsockopt(zmq.EVENTS)  # an int for this option
+        return isinstance(events, int) and bool(events & zmq.POLLIN)
 
     async def _reply_to(self, parts: list[bytes]) -> bytes:
         """The encoded reply to one request, whatever it was: nothing a peer sends may end
