@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "markers-eval": ("markers_eval", "evaluate marker positioning on the report's routes"),
     "monitor": ("monitor", "serve the base-station map UI"),
     "echo": ("echo", "print the pose / health stream"),
+    "replay": ("replay", "replay a match log through the pipeline (--set: the what-if)"),
     "bench": ("bench", "run the performance suite"),
     "keys": ("keys", "make CURVE keys for the command socket"),
     "config": ("config", "print the effective configuration as TOML"),

@@ -220,9 +220,18 @@ def load_config(
     *,
     env: Mapping[str, str] | None = None,
     overrides: Iterable[str] = (),
+    base_toml: str | None = None,
 ) -> Config:
-    """Load defaults < file < environment < CLI ``overrides`` (``"section.key=value"``)."""
-    data: dict[str, Any] = read_toml(path) if path is not None else {}
+    """Load defaults < ``base_toml`` < file < environment < CLI ``overrides``
+    (``"section.key=value"``). ``base_toml``: a whole configuration as TOML text (a match
+    log's, for a replay), refused like a file."""
+    data: dict[str, Any] = parse_toml(base_toml, "<logged config>") if base_toml else {}
+    if path is not None:
+        for section, table in read_toml(path).items():
+            if isinstance(table, dict) and isinstance(data.get(section), dict):
+                data[section].update(table)
+            else:
+                data[section] = table
     for key_path, value in _env_overrides(os.environ if env is None else env):
         _merge(data, key_path, value)
     for item in overrides:

@@ -319,7 +319,7 @@ class MarkersTask:
             math.degrees(wrap_angle(theta - est.theta)),
         )  # fmt: skip
         self.health.component("markers").fault("reinits")
-        self.pipeline.ekf.set_pose(t_ns, x, y, theta)
+        self.pipeline.set_pose(t_ns, x, y, theta)
 
     def _no_fix(self, comp: Any, reason: str, t_ns: int) -> None:
         comp.fault("no_fix")

@@ -133,7 +133,7 @@ class McuBridge:
 
     def _on_connect(self, link: McuLink) -> None:
         ident = link.identity
-        self.pipeline.odometry.reset()
+        self.pipeline.odometry_reset()
         if ident is not None:
             if ident.ticks_per_rev != self.cfg.drive.ticks_per_rev:
                 log.warning(
@@ -198,7 +198,7 @@ class McuBridge:
             self.last_status = msg
         elif isinstance(msg, m.Identity) and msg.nonce == 0:
             self.resets_seen += 1
-            self.pipeline.odometry.reset()
+            self.pipeline.odometry_reset()
             self._presses = 0  # the press counter restarts with the MCU
             log.warning("MCU reset itself (reset cause %s)", msg.reset_cause)
 

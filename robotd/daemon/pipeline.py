@@ -192,6 +192,10 @@ class Pipeline:
         self.gate.sensor_seen("odometry", received_ns)
         return interval
 
+    def odometry_reset(self) -> None:
+        """The next ODOMETRY message is a new baseline (the link reconnected, the MCU reset)."""
+        self.odometry.reset()
+
     # --- vision -------------------------------------------------------------------------
 
     def frame_prior(self, t_ns: int) -> PoseEstimate:

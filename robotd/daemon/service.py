@@ -34,6 +34,7 @@ import zmq.asyncio
 from robotd.angles import wrap_angle
 from robotd.config import Config
 from robotd.daemon.affinity import LoopCpuPinning
+from robotd.daemon.call_log import pipeline_channels
 from robotd.daemon.commands import CommandHandler
 from robotd.daemon.health import Health
 from robotd.daemon.imu import ImuTask
@@ -43,6 +44,7 @@ from robotd.daemon.mcu_bridge import McuBridge
 from robotd.daemon.motion import Motion
 from robotd.daemon.outlet import Outlet
 from robotd.daemon.pipeline import Pipeline
+from robotd.daemon.recording import RecordingPipeline
 from robotd.daemon.sdnotify import SdNotifier
 from robotd.daemon.supervisor import Supervisor
 from robotd.daemon.vision import VisionTask
@@ -116,7 +118,8 @@ class Daemon:
         self.clock = clock
         self.notifier = notifier or SdNotifier()
         self.health = Health(clock.now_ns)
-        self.pipeline = Pipeline(cfg, clock)
+        # With a match log the pipeline writes each call into it (robotd replay's input).
+        self.pipeline = RecordingPipeline(cfg, clock) if cfg.log.dir else Pipeline(cfg, clock)
         self.ekf = self.pipeline.ekf
         self.feed = self.pipeline.feed  # odometry and gyro reach the EKF in time order
         self.supervisor = Supervisor(self.health, on_failure=self._on_task_failure)
@@ -160,7 +163,9 @@ class Daemon:
 
     async def start(self) -> None:
         """Bind the sockets, start the simulated robot (if any) and every task."""
-        self.matchlog = await asyncio.to_thread(open_match_log, self.cfg)
+        self.matchlog = await asyncio.to_thread(open_match_log, self.cfg, pipeline_channels())
+        if self.matchlog is not None and isinstance(self.pipeline, RecordingPipeline):
+            self.pipeline.attach(self.matchlog)
         self.pub = Publisher(self.cfg.net.pub_endpoint, context=self._ctx)
         try:
             self.cmd = CommandServer(

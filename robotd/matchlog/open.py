@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from robotd.config import Config
 from robotd.errors import ConfigError
 from robotd.matchlog.channels import daemon_channels
-from robotd.matchlog.writer import LogWriter
+from robotd.matchlog.writer import Channel, LogWriter
 
 MIB = 1 << 20
 
 
-def open_match_log(cfg: Config) -> LogWriter | None:
-    """A :class:`LogWriter` on ``cfg.log.dir`` (None when it is empty).
+def open_match_log(cfg: Config, extra: Sequence[Channel] = ()) -> LogWriter | None:
+    """A :class:`LogWriter` on ``cfg.log.dir`` (None when it is empty), with the daemon's
+    channels and ``extra``.
 
     Raises ConfigError naming the key when the folder cannot be made or the sizes do not
     fit together (``max_total_mb`` below ``rotate_mb``).
@@ -28,7 +31,7 @@ def open_match_log(cfg: Config) -> LogWriter | None:
         )
     try:
         return LogWriter(
-            c.dir, daemon_channels(load_schema()), rotate_bytes=int(c.rotate_mb * MIB),
+            c.dir, [*daemon_channels(load_schema()), *extra], rotate_bytes=int(c.rotate_mb * MIB),
             rotate_s=c.rotate_s, max_total_bytes=int(c.max_total_mb * MIB),
             min_free_bytes=int(c.min_free_mb * MIB),
         )  # fmt: skip
