@@ -145,6 +145,7 @@ async def test_the_simulated_truth_is_published_beside_the_pose(no_model: Daemon
 
 async def test_the_match_log_holds_what_was_published_and_each_command(tmp_path: Path) -> None:
     """`--log DIR`: the published messages and the command exchanges, as MCAP."""
+    from robotd.evaluation.replay import read_match, replay
     from robotd.matchlog.reader import LogContents, read_log
 
     cfg = sim_config(f"vision.model={tmp_path / 'absent.onnx'}", f"log.dir={tmp_path / 'log'}")
@@ -166,6 +167,14 @@ async def test_the_match_log_holds_what_was_published_and_each_command(tmp_path:
     exchanges = [json.loads(m.data) for m in msgs if m.topic == "commands"]
     assert [json.loads(e["request"])["cmd"] for e in exchanges] == ["status", "goto"]
     assert exchanges[0]["reply"]["ok"] and not exchanges[1]["reply"]["ok"]
+    # The pipeline's calls replay to the live estimates, twice the same (robotd replay).
+    match = await asyncio.to_thread(read_match, [path])  # seconds of work: off the loop
+    again = await asyncio.to_thread(replay, match)
+    assert again.poses >= published
+    assert again.replayed_vs_logged_max_m < 0.01 and again.replayed_vs_logged_max_deg < 0.1
+    assert again.truth_samples >= published - 1
+    assert again.truth_rmse_m == pytest.approx(again.live_truth_rmse_m, abs=1e-3)
+    assert (await asyncio.to_thread(replay, match)).replayed == again.replayed
 
 
 async def test_camera_gone_and_back(no_model: Daemon) -> None:
