@@ -2,7 +2,8 @@
 :class:`robotd.daemon.pipeline.Pipeline`, enough to make the same calls again.
 
 A record is ``{"t_ns": ..., "call": NAME, "args": {...}}`` plus, for the calls that return
-an estimate, ``"pose": [x, y, theta]`` (m, m, rad), what the live filter answered.
+an estimate, ``"pose": [x, y, theta]`` (m, m, rad), what the live filter answered, and
+``"reads": [...]``, the clock's answers to the call itself (the feed's "now"), in order.
 ``t_ns`` is the pipeline clock's "now" when the call was made (its arrival), the time
 every other field is on (the daemon's monotonic scale, capture times included).
 
@@ -93,6 +94,7 @@ class LoggedCall:
     call: str
     args: tuple[Any, ...]
     pose: tuple[float, float, float] | None = None
+    reads: tuple[int, ...] = ()  # the clock's answers to the call, after t_ns
 
 
 def _to_json(value: Any) -> Any:
@@ -113,9 +115,15 @@ def _to_json(value: Any) -> Any:
 
 
 def encode_call(
-    t_ns: int, call: str, args: tuple[Any, ...], pose: tuple[float, float, float] | None = None
+    t_ns: int,
+    call: str,
+    args: tuple[Any, ...],
+    pose: tuple[float, float, float] | None = None,
+    *,
+    reads: list[int] | None = None,
 ) -> bytes:
-    """The record of ``call`` with positional ``args`` at clock time ``t_ns``."""
+    """The record of ``call`` with positional ``args`` at clock time ``t_ns``; ``reads``:
+    the clock's answers to the call itself, in order."""
     names = CALLS[call]
     if len(args) != len(names):
         raise TypeError(f"{call} takes {len(names)} arguments, got {len(args)}")
@@ -126,6 +134,8 @@ def encode_call(
     }
     if pose is not None:
         rec["pose"] = [float(v) for v in pose]
+    if reads:
+        rec["reads"] = [int(r) for r in reads]
     return json.dumps(rec, separators=(",", ":")).encode()
 
 
@@ -177,7 +187,10 @@ def decode_call(data: bytes, where: str) -> LoggedCall:
         if not (isinstance(pose, list) and len(pose) == 3):
             raise LogReadError(f"{where}: {call}'s pose must be [x, y, theta]")
         pose = (float(pose[0]), float(pose[1]), float(pose[2]))
-    return LoggedCall(t_ns, call, values, pose)
+    reads = rec.get("reads", [])
+    if not (isinstance(reads, list) and all(isinstance(r, int) for r in reads)):
+        raise LogReadError(f"{where}: {call}'s clock reads must be a list of integers")
+    return LoggedCall(t_ns, call, values, pose, tuple(reads))
 
 
 def config_record(cfg: Config) -> bytes:

@@ -5,8 +5,11 @@ again, in the same order, on a simulated clock.
 Only the calls that change the filter or the plan are written: the inputs (gyro, MCU,
 frames' results, fixes, the operator's word) and every estimate asked for, because each
 one also lets the time-ordered feed release what is due (the estimate it answered is
-written beside it, for the replay to compare against). Writing is a queue put; the file
-is written by the log's own thread.
+written beside it, for the replay to compare against). Each record also holds every
+reading of the clock the call made (the feed's "now"), so that the replay's clock gives
+the very same answers: the feed's wait adapts to how late samples arrive, and a
+microsecond's difference there moves a sample to the next flush. Writing is a queue put;
+the file is written by the log's own thread.
 """
 
 from __future__ import annotations
@@ -29,6 +32,27 @@ from robotd.vision.compass import CompassReading
 from robotd.vision.linefit import LineFix
 
 
+class RecordingClock:
+    """``clock``, each :meth:`now_ns` answer also kept until :meth:`take_reads`."""
+
+    def __init__(self, clock: Clock) -> None:
+        self._clock = clock
+        self._reads: list[int] = []
+
+    def now_ns(self) -> int:
+        t = self._clock.now_ns()
+        self._reads.append(t)
+        return t
+
+    def sleep(self, seconds: float) -> None:
+        self._clock.sleep(seconds)
+
+    def take_reads(self) -> list[int]:
+        """The answers since the last call, oldest first."""
+        reads, self._reads = self._reads, []
+        return reads
+
+
 class RecordingPipeline(Pipeline):
     """The pipeline, each call also written to the log :meth:`attach` gives it (wall-clock
     log times); nothing is written before."""
@@ -36,7 +60,8 @@ class RecordingPipeline(Pipeline):
     def __init__(
         self, cfg: Config, clock: Clock = MONOTONIC, *, wall_ns: Callable[[], int] = time.time_ns
     ) -> None:
-        super().__init__(cfg, clock)
+        self._recording_clock = RecordingClock(clock)
+        super().__init__(cfg, self._recording_clock)
         self._log: LogWriter | None = None
         self._wall_ns = wall_ns
 
@@ -46,28 +71,35 @@ class RecordingPipeline(Pipeline):
         wall = self._wall_ns()
         log.write(CONFIG_TOPIC, config_record(self.cfg), wall, wall)
 
-    def _write(
-        self, call: str, *args: Any, pose: PoseEstimate | None = None, at_ns: int | None = None
-    ) -> None:
-        """The record of ``call``; ``at_ns``: the clock's now when it was made (default now)."""
+    def _begin(self) -> int:
+        """The call's time: the clock now (reads before it are not this call's)."""
+        self._recording_clock.take_reads()
+        return self.clock.now_ns()
+
+    def _write(self, t_ns: int, call: str, *args: Any, pose: PoseEstimate | None = None) -> None:
+        """The record of ``call`` made at ``t_ns``, with the clock reads it made."""
+        reads = self._recording_clock.take_reads()
         if self._log is None:
             return
         xyt = None if pose is None else (pose.x, pose.y, pose.theta)
-        t_ns = self.clock.now_ns() if at_ns is None else at_ns
         wall = self._wall_ns()
-        self._log.write(PIPELINE_TOPIC, encode_call(t_ns, call, args, xyt), wall, wall)
+        record = encode_call(t_ns, call, args, xyt, reads=reads[1:])  # [0] is t_ns itself
+        self._log.write(PIPELINE_TOPIC, record, wall, wall)
 
     def gyro(self, sample: GyroSample) -> None:
-        self._write("gyro", sample)
+        t = self._begin()
         super().gyro(sample)
+        self._write(t, "gyro", sample)
 
     def gyro_seen(self, t_ns: int) -> None:
-        self._write("gyro_seen", t_ns)
+        t = self._begin()
         super().gyro_seen(t_ns)
+        self._write(t, "gyro_seen", t_ns)
 
     def mcu_seen(self, t_ns: int) -> None:
-        self._write("mcu_seen", t_ns)
+        t = self._begin()
         super().mcu_seen(t_ns)
+        self._write(t, "mcu_seen", t_ns)
 
     def odometry_message(
         self,
@@ -78,46 +110,60 @@ class RecordingPipeline(Pipeline):
         received_ns: int,
         ticks_per_rev: int | None = None,
     ) -> WheelInterval | None:
-        self._write("odometry_message", mcu_time_us, ticks, t_end_ns, received_ns, ticks_per_rev)
-        return super().odometry_message(
+        t = self._begin()
+        out = super().odometry_message(
             mcu_time_us, ticks, t_end_ns=t_end_ns, received_ns=received_ns,
             ticks_per_rev=ticks_per_rev,
         )  # fmt: skip
+        self._write(t, "odometry_message", mcu_time_us, ticks, t_end_ns, received_ns, ticks_per_rev)
+        return out
 
     def odometry_reset(self) -> None:
-        self._write("odometry_reset")
+        t = self._begin()
         super().odometry_reset()
+        self._write(t, "odometry_reset")
 
     def plan_frame(self, t_ns: int) -> FramePlan:
-        self._write("plan_frame", t_ns)
-        return super().plan_frame(t_ns)
+        t = self._begin()
+        out = super().plan_frame(t_ns)
+        self._write(t, "plan_frame", t_ns)
+        return out
 
     def vision_result(
         self, t_ns: int, result: CnnResult, reading: CompassReading | None
     ) -> tuple[bool, bool | None]:
-        self._write("vision_result", t_ns, result, reading)
-        return super().vision_result(t_ns, result, reading)
+        t = self._begin()
+        out = super().vision_result(t_ns, result, reading)
+        self._write(t, "vision_result", t_ns, result, reading)
+        return out
 
     def line_fix(self, t_ns: int, fix: LineFix) -> bool:
-        self._write("line_fix", t_ns, fix)
-        return super().line_fix(t_ns, fix)
+        t = self._begin()
+        out = super().line_fix(t_ns, fix)
+        self._write(t, "line_fix", t_ns, fix)
+        return out
 
     def pose_fix(
         self, t_ns: int, x: float, y: float, theta: float, cov: np.ndarray, source: str
     ) -> bool:
-        self._write("pose_fix", t_ns, x, y, theta, cov, source)
-        return super().pose_fix(t_ns, x, y, theta, cov, source)
+        t = self._begin()
+        out = super().pose_fix(t_ns, x, y, theta, cov, source)
+        self._write(t, "pose_fix", t_ns, x, y, theta, cov, source)
+        return out
 
     def set_pose(self, t_ns: int, x: float, y: float, theta: float) -> None:
-        self._write("set_pose", t_ns, x, y, theta)
+        t = self._begin()
         super().set_pose(t_ns, x, y, theta)
+        self._write(t, "set_pose", t_ns, x, y, theta)
 
     def heading_button(self, t_ns: int, theta: float) -> bool:
-        self._write("heading_button", t_ns, theta)
-        return super().heading_button(t_ns, theta)
+        t = self._begin()
+        out = super().heading_button(t_ns, theta)
+        self._write(t, "heading_button", t_ns, theta)
+        return out
 
     def estimate_at(self, t_ns: int) -> PoseEstimate:
-        called_ns = self.clock.now_ns()  # the feed releases by this now
+        t = self._begin()
         est = super().estimate_at(t_ns)
-        self._write("estimate_at", t_ns, pose=est, at_ns=called_ns)
+        self._write(t, "estimate_at", t_ns, pose=est)
         return est

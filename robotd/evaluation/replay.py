@@ -6,7 +6,8 @@ the clock's "now" at the call (robotd.daemon.call_log), and the configuration it
 with. A replay builds a pipeline from that configuration (with ``--config`` and ``--set``
 on top: the what-if), sets its clock to each call's time and makes the call; the same
 calls in the same order on the same numbers give the same estimates, so two replays are
-identical and a replay without changes repeats the live run.
+identical and a replay without changes repeats the live run. The clock answers each call
+as the live clock did (the log holds its reads), so the feed's timing is the live one.
 
 Figures: each estimate the replay answers against the one the live pipeline answered
 (``replayed_vs_logged_max_m``, ``..._deg``), and, when the log holds a ``truth`` channel,
@@ -34,7 +35,6 @@ from robotd.daemon.call_log import (
 )
 from robotd.daemon.pipeline import Pipeline
 from robotd.matchlog.reader import LogReadError, read_log
-from robotd.sensors.clock import ManualClock
 from robotd.untrusted_json import UntrustedJsonError, loads
 
 TRUTH_TOPIC = "truth"
@@ -130,12 +130,31 @@ class ReplayResult:
         return out
 
 
+class ScriptedClock:
+    """The replay's clock: each call's logged reads, in order, then its time again."""
+
+    def __init__(self) -> None:
+        self._t_ns = 0
+        self._reads: list[int] = []
+
+    def load(self, call: LoggedCall) -> None:
+        """Answer as the live clock answered ``call``."""
+        self._t_ns = call.t_ns
+        self._reads = list(reversed(call.reads))
+
+    def now_ns(self) -> int:
+        return self._reads.pop() if self._reads else self._t_ns
+
+    def sleep(self, seconds: float) -> None:  # the pipeline never sleeps
+        raise RuntimeError("the replay's clock does not sleep")
+
+
 def replay_calls(cfg: Config, calls: Sequence[LoggedCall]) -> Iterator[tuple[LoggedCall, Any]]:
     """Each call made again on a fresh pipeline of ``cfg``, with what it returned."""
-    clock = ManualClock(start_ns=calls[0].t_ns if calls else 0)
+    clock = ScriptedClock()
     pipeline = Pipeline(cfg, clock)
     for call in calls:
-        clock.advance_to_ns(call.t_ns)
+        clock.load(call)
         if call.call == "odometry_message":
             us, ticks, t_end, received, tpr = call.args
             out = pipeline.odometry_message(

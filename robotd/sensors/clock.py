@@ -73,12 +73,6 @@ class ManualClock:
         if seconds > 0:
             self.advance(seconds)
 
-    def advance_to_ns(self, t_ns: int) -> int:
-        """Move time forward to ``t_ns`` (an earlier time leaves it); returns the new time."""
-        with self._lock:
-            self._t_ns = max(self._t_ns, int(t_ns))
-            return self._t_ns
-
 
 def rate_hz(times_ns: Sequence[int]) -> float:
     """Events per second over ``times_ns`` (ascending ns timestamps); 0.0 until there are two."""
