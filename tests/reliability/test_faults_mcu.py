@@ -51,9 +51,10 @@ async def _mcu(tmp_path: Path, model: Path) -> dict[str, Any]:
             )
             resets0 = rig.daemon.mcu.resets_seen
             out["mcu-reset"] = await measure_row(
-                # 2 s: the reboot stops the wheels until the next command (one 20 ms sample
-                # here); over 1 s a thread descheduled for 80 ms more made that 10 %.
-                rig, "mcu-reset", "mcu", mcu.reset, None, hold_s=2.0,
+                # 3 s: the reboot stops the wheels until the next command (one 20 ms sample
+                # here); over 1 s a thread descheduled for 80 ms more made that 10 %, and
+                # over 2 s a clean-clone run on a loaded 2-core machine still did.
+                rig, "mcu-reset", "mcu", mcu.reset, None, hold_s=3.0,
                 cells=_counted("mcu ok (reset counted)"),
             )  # fmt: skip
             out["resets_seen"] = rig.daemon.mcu.resets_seen - resets0
