@@ -8,14 +8,18 @@ an estimate, ``"pose": [x, y, theta]`` (m, m, rad), what the live filter answere
 every other field is on (the daemon's monotonic scale, capture times included).
 
 The arguments are numbers, lists and the pipeline's own measurement types, written as
-``{"type": NAME, ...fields}`` and arrays as ``{"array": [...], "dtype": "float32",
-"shape": [...]}``; Python's float text round-trips exactly, so a replay sees the very
-numbers the live pipeline saw. Reading is strict: an unknown call, type or field is a
+``{"type": NAME, ...fields}`` and arrays as ``{"b64": RAW_BYTES, "dtype": "<f4", "shape":
+[...]}``; Python's float text and the raw bytes round-trip exactly, so a replay sees the
+very numbers the live pipeline saw. A ``pipeline`` message holds the calls made since the
+previous one, ``{"calls": [record, ...]}``: the daemon writes them out before each
+message it publishes, so the log's order of calls and published messages is the live one. Reading is strict: an unknown call, type or field is a
 :class:`~robotd.matchlog.reader.LogReadError` naming it.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import dataclasses
 import hashlib
 import json
@@ -59,7 +63,7 @@ _TYPES: Final[dict[str, type]] = {
     cls.__name__: cls for cls in (GyroSample, PlanarAccel, CnnResult, CompassReading, LineFix)
 }
 
-CALL_SCHEMA: Final = {
+RECORD_SCHEMA: Final = {
     "type": "object",
     "description": "one call into the daemon's pipeline, with its arguments (robotd.daemon.call_log)",
     "required": ["t_ns", "call", "args"],
@@ -73,6 +77,12 @@ CALL_SCHEMA: Final = {
             "description": "x m, y m, theta rad",
         },
     },
+}
+CALL_SCHEMA: Final = {
+    "type": "object",
+    "description": "the calls into the daemon's pipeline since the previous message, in order",
+    "required": ["calls"],
+    "properties": {"calls": {"type": "array", "items": RECORD_SCHEMA}},
 }
 CONFIG_SCHEMA: Final = {
     "type": "object",
@@ -98,8 +108,10 @@ class LoggedCall:
 
 
 def _to_json(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return {"array": value.tolist(), "dtype": str(value.dtype), "shape": list(value.shape)}
+    if isinstance(value, np.ndarray):  # raw little-endian bytes: exact, and 4x shorter
+        raw = np.ascontiguousarray(value, dtype=value.dtype.newbyteorder("<")).tobytes()
+        return {"b64": base64.b64encode(raw).decode(), "dtype": value.dtype.newbyteorder("<").str,
+                "shape": list(value.shape)}  # fmt: skip
     if isinstance(value, np.generic):
         return value.item()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
@@ -144,10 +156,14 @@ def _from_json(value: Any, where: str) -> Any:
         return [_from_json(v, where) for v in value]
     if not isinstance(value, dict):
         return value
-    if "array" in value:
+    if "b64" in value:
         try:
-            return np.asarray(value["array"], dtype=value["dtype"]).reshape(value["shape"])
-        except (KeyError, TypeError, ValueError) as err:
+            raw = base64.b64decode(value["b64"], validate=True)
+            dtype = np.dtype(value["dtype"])
+            if dtype.kind not in "fiub":
+                raise ValueError(f"dtype {dtype} is not a number type")
+            return np.frombuffer(raw, dtype=dtype).reshape(value["shape"]).copy()
+        except (KeyError, TypeError, ValueError, binascii.Error) as err:
             raise LogReadError(f"{where}: a malformed array ({err})") from None
     name = value.get("type")
     cls = _TYPES.get(name) if isinstance(name, str) else None
@@ -164,12 +180,32 @@ def _from_json(value: Any, where: str) -> Any:
     return cls(**given)
 
 
-def decode_call(data: bytes, where: str) -> LoggedCall:
-    """The call recorded in ``data``; ``where`` names it in errors (file and offset)."""
+def encode_batch(records: list[bytes]) -> bytes:
+    """One ``pipeline`` message holding ``records`` (:func:`encode_call`'s), in order."""
+    return b'{"calls":[' + b",".join(records) + b"]}"
+
+
+def decode_batch(data: bytes, where: str) -> list[LoggedCall]:
+    """The calls of one ``pipeline`` message, in order (LogReadError naming ``where``)."""
     try:
-        rec = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise LogReadError(f"{where}: a pipeline record that is not JSON ({err})") from None
+        msg = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise LogReadError(f"{where}: a pipeline message that is not JSON ({err})") from None
+    calls = msg.get("calls") if isinstance(msg, dict) else None
+    if not isinstance(calls, list):
+        raise LogReadError(f"{where}: a pipeline message without its list of calls")
+    return [decode_call(rec, f"{where}, call {i}") for i, rec in enumerate(calls)]
+
+
+def decode_call(data: bytes | dict[str, Any], where: str) -> LoggedCall:
+    """The call recorded in ``data`` (a record's bytes or its parsed object); ``where``
+    names it in errors (file and offset)."""
+    rec: Any = data
+    if isinstance(data, bytes):
+        try:
+            rec = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+            raise LogReadError(f"{where}: a pipeline record that is not JSON ({err})") from None
     if not isinstance(rec, dict):
         raise LogReadError(f"{where}: a pipeline record that is not an object")
     call, args, t_ns = rec.get("call"), rec.get("args"), rec.get("t_ns")

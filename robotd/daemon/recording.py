@@ -5,7 +5,9 @@ again, in the same order, on a simulated clock.
 Only the calls that change the filter or the plan are written: the inputs (gyro, MCU,
 frames' results, fixes, the operator's word) and every estimate asked for, because each
 one also lets the time-ordered feed release what is due (the estimate it answered is
-written beside it, for the replay to compare against). Each record also holds every
+written beside it, for the replay to compare against). The calls go out in batches,
+one message per published message or MAX_BATCH calls: a message per call cost the
+log's thread more GIL than the loop could spare. Each record also holds every
 reading of the clock the call made (the feed's "now"), so that the replay's clock gives
 the very same answers: the feed's wait adapts to how late samples arrive, and a
 microsecond's difference there moves a sample to the next flush. Writing is a queue put;
@@ -21,7 +23,13 @@ from typing import Any
 import numpy as np
 
 from robotd.config import Config
-from robotd.daemon.call_log import CONFIG_TOPIC, PIPELINE_TOPIC, config_record, encode_call
+from robotd.daemon.call_log import (
+    CONFIG_TOPIC,
+    PIPELINE_TOPIC,
+    config_record,
+    encode_batch,
+    encode_call,
+)
 from robotd.daemon.pipeline import FramePlan, Pipeline, WheelInterval
 from robotd.fusion.types import PoseEstimate
 from robotd.matchlog.writer import LogWriter
@@ -30,6 +38,8 @@ from robotd.sensors.imu.source import GyroSample
 from robotd.vision.cnn import CnnResult
 from robotd.vision.compass import CompassReading
 from robotd.vision.linefit import LineFix
+
+MAX_BATCH = 256  # calls in one message at most (a publish flushes sooner: ~100 Hz)
 
 
 class RecordingClock:
@@ -64,6 +74,7 @@ class RecordingPipeline(Pipeline):
         super().__init__(cfg, self._recording_clock)
         self._log: LogWriter | None = None
         self._wall_ns = wall_ns
+        self._batch: list[bytes] = []
 
     def attach(self, log: LogWriter) -> None:
         """Write from now on into ``log``, starting with the config and model identity."""
@@ -82,9 +93,17 @@ class RecordingPipeline(Pipeline):
         if self._log is None:
             return
         xyt = None if pose is None else (pose.x, pose.y, pose.theta)
-        wall = self._wall_ns()
-        record = encode_call(t_ns, call, args, xyt, reads=reads[1:])  # [0] is t_ns itself
-        self._log.write(PIPELINE_TOPIC, record, wall, wall)
+        self._batch.append(encode_call(t_ns, call, args, xyt, reads=reads[1:]))  # [0]: t_ns
+        if len(self._batch) >= MAX_BATCH:
+            self.flush_log()
+
+    def flush_log(self) -> None:
+        """Write the calls made since the last flush as one message (the daemon calls this
+        before each message it publishes, so the log keeps the live order)."""
+        if self._log is not None and self._batch:
+            wall = self._wall_ns()
+            self._log.write(PIPELINE_TOPIC, encode_batch(self._batch), wall, wall)
+        self._batch = []
 
     def gyro(self, sample: GyroSample) -> None:
         t = self._begin()

@@ -268,6 +268,8 @@ class Daemon:
         if self.pub is not None:
             self.pub.close()
         if self.matchlog is not None:
+            if isinstance(self.pipeline, RecordingPipeline):
+                self.pipeline.flush_log()
             await asyncio.to_thread(self.matchlog.close)  # the file's summary and footer
         if self._own_ctx:
             self._ctx.destroy(linger=0)
@@ -329,6 +331,8 @@ class Daemon:
         if self.pub is not None:
             self.pub.publish_encoded(topic, data)
         if self.matchlog is not None:
+            if isinstance(self.pipeline, RecordingPipeline):
+                self.pipeline.flush_log()  # the calls that led to this message go first
             now = time.time_ns()
             self.matchlog.write(topic.decode(), data, now, now)
 

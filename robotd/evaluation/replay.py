@@ -31,7 +31,7 @@ from robotd.daemon.call_log import (
     CONFIG_TOPIC,
     PIPELINE_TOPIC,
     LoggedCall,
-    decode_call,
+    decode_batch,
 )
 from robotd.daemon.pipeline import Pipeline
 from robotd.matchlog.reader import LogReadError, read_log
@@ -76,9 +76,9 @@ def read_match(paths: Sequence[str | Path]) -> MatchLog:
         for n, msg in enumerate(read_log(path)):
             where = f"{path} (message {n})"
             if msg.topic == PIPELINE_TOPIC:
-                call = decode_call(msg.data, where)
-                estimates += call.call == "estimate_at"
-                calls.append(call)
+                for call in decode_batch(msg.data, where):
+                    estimates += call.call == "estimate_at"
+                    calls.append(call)
             elif msg.topic == CONFIG_TOPIC and config_toml is None:
                 try:
                     config_toml = str(json.loads(msg.data)["toml"])

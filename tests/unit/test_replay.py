@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from robotd.config import load_config
-from robotd.daemon.call_log import decode_call, encode_call, pipeline_channels
+from robotd.daemon.call_log import decode_batch, decode_call, encode_call, pipeline_channels
 from robotd.daemon.recording import RecordingPipeline
 from robotd.evaluation.replay import read_match, replay
 from robotd.field import Grid
@@ -66,7 +66,9 @@ def _record(tmp_path: Path, seconds: float = 3.0) -> Path:
         if k % 2 == 1:
             msg = truth_message(robot="r", seq=k, t=now / 1e9, x=3.375, y=4.5,
                                 theta=est.theta + 0.01, source="sim")  # fmt: skip
+            pipe.flush_log()  # as the daemon does before each message it publishes
             log.write("truth", json.dumps(msg).encode(), now, now)
+    pipe.flush_log()
     log.close()
     return log_dir
 
@@ -112,11 +114,19 @@ def test_each_argument_type_round_trips_exactly() -> None:
         (b'{"t_ns": 1, "call": "gyro", "args": {"sample": {"type": "Bomb"}}}', "unknown value type"),
         (b'{"t_ns": 1, "call": "gyro", "args": {"sample": {"type": "GyroSample", "t_ns": 1}}}',
          "GyroSample has fields"),
+        (b'{"t_ns": 1, "call": "line_fix", "args": {"t_ns": 1, "fix": {"type": "LineFix", '
+         b'"xy": [1, 2], "cov": {"b64": "AAA", "dtype": "<f8", "shape": [2, 2]}, '
+         b'"inliers": 1, "share": 0.5}}}', "malformed array"),
     ],
 )  # fmt: skip
 def test_a_bad_record_is_named(data: bytes, said: str) -> None:
     with pytest.raises(LogReadError, match=said):
         decode_call(data, "log.mcap (message 3)")
+
+
+def test_a_batch_without_its_calls_is_named() -> None:
+    with pytest.raises(LogReadError, match="without its list of calls"):
+        decode_batch(b'{"calls": 3}', "log.mcap (message 9)")
 
 
 def test_a_log_without_pipeline_calls_or_config_is_refused(tmp_path) -> None:
