@@ -31,8 +31,6 @@ import numpy as np
 
 from robotd import __version__
 from robotd.config import Config, dump_toml
-from robotd.config.loader import config_from_toml
-from robotd.errors import ConfigError
 from robotd.matchlog.reader import LogReadError
 from robotd.matchlog.writer import Channel
 from robotd.sensors.imu.accel import PlanarAccel
@@ -240,15 +238,15 @@ def config_record(cfg: Config) -> bytes:
     ).encode()
 
 
-def config_from_record(data: bytes, where: str) -> Config:
-    """The configuration a ``config`` record holds (LogReadError naming ``where`` if bad)."""
+def logged_config_toml(data: bytes, where: str) -> str:
+    """The configuration TOML a ``config`` record holds (LogReadError naming ``where``)."""
     try:
-        rec = json.loads(data)
-        return config_from_toml(rec["toml"], source=f"{where} (the logged config)")
+        toml = json.loads(data)["toml"]
     except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as err:
         raise LogReadError(f"{where}: a config record without its TOML ({err})") from None
-    except ConfigError as err:
-        raise LogReadError(f"{where}: the logged config does not load here: {err}") from None
+    if not isinstance(toml, str):
+        raise LogReadError(f"{where}: the config record's toml is not text")
+    return toml
 
 
 def pipeline_channels() -> list[Channel]:

@@ -32,6 +32,7 @@ from robotd.daemon.call_log import (
     PIPELINE_TOPIC,
     LoggedCall,
     decode_batch,
+    logged_config_toml,
 )
 from robotd.daemon.pipeline import Pipeline
 from robotd.matchlog.reader import LogReadError, read_log
@@ -64,8 +65,6 @@ class MatchLog:
 def read_match(paths: Sequence[str | Path]) -> MatchLog:
     """The match in ``paths`` (one log's files, in order). LogReadError names the file and
     what is wrong: not MCAP, corrupt, no config record, no pipeline calls."""
-    import json
-
     if not paths:
         raise LogReadError("no match log given: pass the .mcap files of one run")
     config_toml: str | None = None
@@ -80,12 +79,7 @@ def read_match(paths: Sequence[str | Path]) -> MatchLog:
                     estimates += call.call == "estimate_at"
                     calls.append(call)
             elif msg.topic == CONFIG_TOPIC and config_toml is None:
-                try:
-                    config_toml = str(json.loads(msg.data)["toml"])
-                except (ValueError, KeyError, TypeError) as err:
-                    raise LogReadError(
-                        f"{where}: a config record without its TOML ({err})"
-                    ) from None
+                config_toml = logged_config_toml(msg.data, where)
             elif msg.topic == TRUTH_TOPIC and estimates:
                 truth.append(_truth(msg.data, estimates - 1, where))
     first = str(paths[0])

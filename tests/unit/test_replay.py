@@ -135,6 +135,11 @@ def test_a_log_without_pipeline_calls_or_config_is_refused(tmp_path) -> None:
     log.close()
     with pytest.raises(LogReadError, match="no config record"):
         read_match(_files(tmp_path / "empty"))
+    log = LogWriter(tmp_path / "bad", [*daemon_channels(load_schema()), *pipeline_channels()])
+    log.write("config", b'{"version": "0"}', 1, 1)
+    log.close()
+    with pytest.raises(LogReadError, match="config record without its TOML"):
+        read_match(_files(tmp_path / "bad"))
     not_mcap = tmp_path / "x.mcap"
     not_mcap.write_bytes(b"hello")
     with pytest.raises(LogReadError, match="not an MCAP file"):
