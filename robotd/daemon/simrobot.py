@@ -41,7 +41,10 @@ from robotd.sensors.camera.base import DeviceGoneError
 
 log = logging.getLogger(__name__)
 
-PHYSICS_RATE_HZ: Final = 500.0  # 5x the control rate: the world moves smoothly between commands
+# 2.5x the control rate: the world moves smoothly between commands (4 ms steps: 8 mm at
+# 2 m/s). Not more: the physics thread shares the daemon's GIL in this process, and at
+# 500 Hz it took 27-31 % of a core on a 2-core machine, which the event loop waited for.
+PHYSICS_RATE_HZ: Final = 250.0
 # The world's recent poses by monotonic time, so a camera frame shows the world at its
 # capture time even when the grab thread runs late (a loaded machine deschedules it for
 # tens of ms; at 4 rad/s that is degrees, and marker fixes are good to hundredths).
