@@ -248,7 +248,7 @@ class World:
         k = min(dt_s / 60.0, 1.0)
         noise = self._rng.normal(0.0, math.sqrt(k) * 0.08, 4)
         li = self.lighting
-        # Scalar clamps, not np.clip: this runs at every physics step (500 Hz in the
+        # Scalar clamps, not np.clip: this runs at every physics step (250 Hz in the
         # daemon's simulated robot), where np.clip's overhead was a third of the step.
         self.lighting = Lighting(
             gain=_clamp(li.gain + float(noise[0]) - k * (li.gain - 1.0), 0.6, 1.4),
