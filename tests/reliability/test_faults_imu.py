@@ -1,4 +1,10 @@
-"""IMU faults (the MPU6050 read directly over I2C: the fake chip behind the real driver)."""
+"""IMU faults (the MPU6050 read directly over I2C: the fake chip behind the real driver).
+
+Against the simulated daemon without its camera pipeline, as the command rows are and for
+the same reason (tests/reliability/test_faults_commands.py): on 2 cores the simulated
+robot's threads and the CNN held the daemon's loop behind, and a clean-clone run saw the
+gyro go stale during the I2C burst for that, not for the burst.
+"""
 
 from __future__ import annotations
 
@@ -15,10 +21,10 @@ BUS_DOWN_S = 1.5
 GONE_S = 2.0
 
 
-async def _imu(tmp_path: Path, model: Path) -> dict[str, Any]:
+async def _imu(tmp_path: Path) -> dict[str, Any]:
     async def measure() -> dict[str, Any]:
         out: dict[str, Any] = {}
-        async with running_daemon(tmp_path, model) as rig:
+        async with running_daemon(tmp_path, None) as rig:
             chip = rig.sim.imu_bus
             source = rig.daemon.imu.source
 
@@ -54,21 +60,21 @@ def _row(row_id: str, got: tuple[Observed, tuple[str, str, str]], test: str, **e
     )  # fmt: skip
 
 
-async def test_burst_of_i2c_errors(tmp_path: Path, cnn_model: Path) -> None:
-    got = await _imu(tmp_path, cnn_model)
+async def test_burst_of_i2c_errors(tmp_path: Path) -> None:
+    got = await _imu(tmp_path)
     assert got["burst_i2c_errors"] >= BURST_ERRORS, "the burst never reached the driver"
     _row("i2c-burst", got["i2c-burst"], "test_burst_of_i2c_errors",
          i2c_errors=got["burst_i2c_errors"])  # fmt: skip
 
 
-async def test_i2c_bus_down(tmp_path: Path, cnn_model: Path) -> None:
-    got = (await _imu(tmp_path, cnn_model))["i2c-bus-down"]
+async def test_i2c_bus_down(tmp_path: Path) -> None:
+    got = (await _imu(tmp_path))["i2c-bus-down"]
     assert got[0].detect_s is not None and got[0].said
     _row("i2c-bus-down", got, "test_i2c_bus_down")
 
 
-async def test_imu_gone_and_back(tmp_path: Path, cnn_model: Path) -> None:
-    got = await _imu(tmp_path, cnn_model)
+async def test_imu_gone_and_back(tmp_path: Path) -> None:
+    got = await _imu(tmp_path)
     obs, _cells = got["imu-gone"]
     assert obs.detect_s is not None and obs.said
     assert got["reinits"] and got["reinits"] >= 1, "a power-cycled chip must be configured again"

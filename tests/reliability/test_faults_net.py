@@ -1,5 +1,10 @@
 """ZeroMQ and clock faults: a subscriber that never reads, subscribers that vanish, a
-peer speaking garbage to the PUB port, and the wall clock stepping under the daemon."""
+peer speaking garbage to the PUB port, and the wall clock stepping under the daemon.
+
+Against the simulated daemon without its camera pipeline, as the command rows are and for
+the same reason (tests/reliability/test_faults_commands.py): with the camera and the CNN
+a clean-clone run on 2 cores published 99 poses in the wall-clock row's 3.5 s.
+"""
 
 from __future__ import annotations
 
@@ -46,7 +51,7 @@ def _net_cells(obs: Observed) -> tuple[str, str]:
     return "all ok" if obs.overall == {"ok"} else "/".join(sorted(obs.overall)), obs.motors()
 
 
-async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+async def _net(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
     """The three rows measured on one daemon; measured again (at most NET_TRIES times) only
     when a row differs from the table AND the host stalled the daemon meanwhile, as
     :func:`tests.reliability.inject.measure_row` does for one row."""
@@ -56,7 +61,7 @@ async def _net(tmp_path: Path, model: Path, monkeypatch: pytest.MonkeyPatch) -> 
             out: dict[str, Any] = {"attempts": attempt}
             where = tmp_path if attempt == 1 else tmp_path / f"try{attempt}"
             where.mkdir(exist_ok=True)
-            async with running_daemon(where, model) as rig:
+            async with running_daemon(where, None) as rig:
                 assert rig.daemon.pub is not None
                 pub = rig.daemon.pub.endpoint
                 t0 = time.monotonic()
@@ -181,8 +186,8 @@ def _net_row(row_id: str, obs: Observed, test: str, said: str, **extra: Any) -> 
     )  # fmt: skip
 
 
-async def test_slow_subscriber(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
-    got = await _net(tmp_path, cnn_model, monkeypatch)
+async def test_slow_subscriber(tmp_path: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, monkeypatch)
     before, published, rate = (
         got["published_before_hz"],
         got["published_hz"],
@@ -207,8 +212,8 @@ async def test_slow_subscriber(tmp_path: Path, cnn_model: Path, monkeypatch) -> 
     )  # fmt: skip
 
 
-async def test_vanished_subscribers(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
-    got = await _net(tmp_path, cnn_model, monkeypatch)
+async def test_vanished_subscribers(tmp_path: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, monkeypatch)
     assert got["subs"] == VANISHING_SUBS and got["garbage_bytes"] > 0
     _net_row(
         "sub-vanished", got["sub-vanished"], "test_vanished_subscribers",
@@ -217,8 +222,8 @@ async def test_vanished_subscribers(tmp_path: Path, cnn_model: Path, monkeypatch
     )  # fmt: skip
 
 
-async def test_wall_clock_jump(tmp_path: Path, cnn_model: Path, monkeypatch) -> None:
-    got = await _net(tmp_path, cnn_model, monkeypatch)
+async def test_wall_clock_jump(tmp_path: Path, monkeypatch) -> None:
+    got = await _net(tmp_path, monkeypatch)
     obs: Observed = got["wall-clock-jump"]
     steps = [b - a for a, b in itertools.pairwise(obs.wall_t)]
     # the published wall time did step (the fault was real) ...
