@@ -31,6 +31,7 @@ import numpy as np
 
 from robotd import __version__
 from robotd.config import Config, dump_toml
+from robotd.matchlog.channels import SCHEMA_PREFIX
 from robotd.matchlog.reader import LogReadError
 from robotd.matchlog.writer import Channel
 from robotd.sensors.imu.accel import PlanarAccel
@@ -252,8 +253,8 @@ def logged_config_toml(data: bytes, where: str) -> str:
 def pipeline_channels() -> list[Channel]:
     """The match log's channels for the pipeline's calls and the config record."""
     return [
-        Channel(PIPELINE_TOPIC, "robotd." + PIPELINE_TOPIC, "jsonschema",
+        Channel(PIPELINE_TOPIC, SCHEMA_PREFIX + PIPELINE_TOPIC, "jsonschema",
                 json.dumps(CALL_SCHEMA).encode()),
-        Channel(CONFIG_TOPIC, "robotd." + CONFIG_TOPIC, "jsonschema",
+        Channel(CONFIG_TOPIC, SCHEMA_PREFIX + CONFIG_TOPIC, "jsonschema",
                 json.dumps(CONFIG_SCHEMA).encode()),
     ]  # fmt: skip

@@ -36,9 +36,10 @@ from robotd.daemon.call_log import (
 )
 from robotd.daemon.pipeline import Pipeline
 from robotd.matchlog.reader import LogReadError, read_log
+from robotd.net.schema import TOPIC_TRUTH
 from robotd.untrusted_json import UntrustedJsonError, loads
 
-TRUTH_TOPIC = "truth"
+TRUTH_TOPIC = TOPIC_TRUTH.decode()  # the published topic, its log channel too
 
 
 @dataclass(frozen=True)
